@@ -1,0 +1,7 @@
+"""Imports every built-in capture method so that it registers itself.
+
+Each method module registers with :func:`capture.plan.register_method`; add new
+methods here (one import line each).
+"""
+
+from . import brute_force  # noqa: F401

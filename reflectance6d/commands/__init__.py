@@ -1,0 +1,1 @@
+"""Subcommands of the reflectance6d CLI, one module each."""

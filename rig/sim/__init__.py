@@ -1,0 +1,1 @@
+"""Simulated rigs: scenes whose forward images and exact transport are both known."""
