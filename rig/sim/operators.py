@@ -51,10 +51,11 @@ class SparseOperator:
 
 @dataclass(frozen=True, eq=False)
 class FactoredOperator:
-    """``left @ diag-per-channel(middle) @ right``.
+    """``left @ middle @ right`` per channel.
 
-    left : SparseTransport (n_cam, k); middle : (k, k) dense float64 shared by the
-    channels, or None for identity; right : SparseTransport (k, n_proj).
+    left : SparseTransport (n_cam, k); middle : dense float64 (k, k) shared by the
+    channels or (C, k, k) one per channel, or None for identity;
+    right : SparseTransport (k, n_proj).
     """
 
     left: SparseTransport
@@ -64,7 +65,7 @@ class FactoredOperator:
     def __post_init__(self):
         if self.left.shape[1] != self.right.shape[0]:
             raise ShapeError(f"factor shapes {self.left.shape} and {self.right.shape} do not chain")
-        if self.middle is not None and self.middle.shape != (self.left.shape[1],) * 2:
+        if self.middle is not None and self.middle.shape[-2:] != (self.left.shape[1],) * 2:
             raise ShapeError(f"middle factor {self.middle.shape} does not match rank {self.left.shape[1]}")
 
     @property
@@ -75,10 +76,15 @@ class FactoredOperator:
     def channels(self):
         return max(self.left.channels, self.right.channels)
 
+    def _middle(self, k: int) -> np.ndarray | None:
+        if self.middle is None:
+            return None
+        return self.middle if self.middle.ndim == 2 else self.middle[k]
+
     def apply(self, x):
         y = self.right.matvec(x)
         if self.middle is not None:
-            y = self.middle @ y
+            y = np.stack([self._middle(k) @ y[:, k] for k in range(y.shape[1])], axis=1)
         return self.left.matvec(y)
 
     def to_sparse(self):
@@ -88,7 +94,7 @@ class FactoredOperator:
             L = self.left.channel(min(k, self.left.channels - 1)).astype(np.float64)
             R = self.right.channel(min(k, self.right.channels - 1)).astype(np.float64)
             if self.middle is not None:
-                R = (self.middle @ R.toarray())
+                R = self._middle(k) @ R.toarray()
                 M = L @ R
             else:
                 M = (L @ R).toarray()
