@@ -16,6 +16,9 @@ __all__ = [
     "DeviceTimeoutError",
     "SafetyError",
     "CalibrationError",
+    "DeviceStoppedError",
+    "DeviceConnectionError",
+    "JournalError",
 ]
 
 
@@ -57,3 +60,15 @@ class SafetyError(Reflectance6DError, ValueError):
 
 class CalibrationError(Reflectance6DError, ValueError):
     """Calibration input cannot be used (too few boards, degenerate motion, ...)."""
+
+
+class DeviceStoppedError(DeviceError):
+    """A device stopped itself: protective or emergency stop, a G-code ALARM."""
+
+
+class DeviceConnectionError(DeviceError, ConnectionError):
+    """The connection to a device was refused, dropped or never answered."""
+
+
+class JournalError(Reflectance6DError, OSError):
+    """A capture journal is damaged, belongs to another run, or would exceed its size limit."""
