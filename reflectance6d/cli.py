@@ -18,6 +18,7 @@ from .errors import Reflectance6DError
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 COMMAND_MODULES = [
+    "reflectance6d.commands.demo",
 ]
 
 
