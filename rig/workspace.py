@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from reflectance6d.errors import ConfigError, SafetyError
 
@@ -23,8 +24,6 @@ __all__ = ["Workspace", "rotation_angle_between", "pose_from_rotvec"]
 
 def pose_from_rotvec(reading: np.ndarray) -> np.ndarray:
     """(4, 4) base_from_tcp from a UR pose ``[x, y, z, rx, ry, rz]`` (m, axis-angle rad)."""
-    from scipy.spatial.transform import Rotation
-
     r = np.asarray(reading, np.float64)
     if r.shape != (6,):
         raise SafetyError(f"a pose needs 6 values [x, y, z, rx, ry, rz], got shape {r.shape}")
@@ -40,8 +39,6 @@ def rotation_angle_between(rotvec_a: np.ndarray, rotvec_b: np.ndarray) -> float:
     Axis-angle vectors are not unique (``[0, π, 0]`` and ``[0, -π, 0]`` are the same
     orientation), so orientations are compared as rotations, never as vectors.
     """
-    from scipy.spatial.transform import Rotation
-
     ra = Rotation.from_rotvec(np.asarray(rotvec_a, np.float64))
     rb = Rotation.from_rotvec(np.asarray(rotvec_b, np.float64))
     return float((ra.inv() * rb).magnitude())
