@@ -19,6 +19,7 @@ __all__ = [
     "DeviceStoppedError",
     "DeviceConnectionError",
     "JournalError",
+    "SamplingWarning",
 ]
 
 
@@ -72,3 +73,9 @@ class DeviceConnectionError(DeviceError, ConnectionError):
 
 class JournalError(Reflectance6DError, OSError):
     """A capture journal is damaged, belongs to another run, or would exceed its size limit."""
+
+
+class SamplingWarning(UserWarning):
+    """Fewer measurements than the requested sparsity needs: supports were capped, or
+    rows still had signal left when their support was full (a warning, not an error:
+    the result is still bounded, but it is an approximation)."""
