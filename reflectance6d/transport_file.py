@@ -69,7 +69,7 @@ def load_transport_npz(
         raise TransportFileError(f"{str(path)!r} is not a readable .npz file: {exc}") from exc
     with z:
         keys = set(z.files)
-        if "format" in keys:
+        if "format" in keys and "shape" not in keys:
             if str(z["format"]) != FORMAT:
                 raise TransportFileError(f"{str(path)!r} has format {str(z['format'])!r}, expected {FORMAT!r}")
             missing = {"camera_shape", "projector_shape", "indptr", "indices", "data"} - keys

@@ -18,10 +18,11 @@ class DeviceRig:
     """Implements the rig protocol on top of a projector and cameras.
 
     ``acquire(pattern)`` shows the pattern once, captures every camera at every
-    exposure of the bracket, merges each camera's bracket into radiance (DN/s) and
-    subtracts the black frame (the same bracket with a black pattern: projector black
-    level, ambient light and camera dark level), measured once and averaged over
-    ``black_frames`` captures.
+    exposure of the bracket, subtracts the black bracket (the same exposures with a
+    black pattern: camera dark level, projector black level, ambient light; measured
+    once, averaged over ``black_frames`` captures) from each raw frame, and merges
+    each camera's bracket into radiance (DN/s). The subtraction is per exposure
+    because the dark level does not scale with exposure time.
 
     exposures_s : the HDR bracket in seconds (one entry = no HDR)
     output_scale : multiplies the radiance (e.g. 1 / (gain · full-scale) to get
@@ -49,7 +50,7 @@ class DeviceRig:
         self.exposures_s = tuple(float(t) for t in sorted(exposures_s))
         self.black_frames = int(black_frames)
         self.output_scale = float(output_scale)
-        self._black: list[np.ndarray] | None = None
+        self._black: list[list[np.ndarray]] | None = None
         self._sigma: list[float] | None = None
         self.frames_acquired = 0
 
@@ -65,51 +66,62 @@ class DeviceRig:
     def channels(self) -> int:
         return self.cameras[0].channels
 
-    def _bracket(self, pattern: np.ndarray) -> list[np.ndarray]:
+    def _raw_bracket(self, pattern: np.ndarray) -> list[list[np.ndarray]]:
+        """Raw frames [camera][exposure] (H, W, C) DN for one pattern."""
         self.projector.show(pattern)
         raws: list[list[np.ndarray]] = [[] for _ in self.cameras]
         for t in self.exposures_s:
             for k, cam in enumerate(self.cameras):
                 cam.set_exposure(t)
-                raws[k].append(cam.capture())
+                raws[k].append(np.asarray(cam.capture(), np.float64))
+        return raws
+
+    def _merge(self, raws: list[list[np.ndarray]]) -> list[np.ndarray]:
+        black = self.black_bracket()
         return [
-            merge_linear_hdr(r, self.exposures_s, saturation_dn=cam.saturation_dn) * self.output_scale
-            for r, cam in zip(raws, self.cameras)
+            merge_linear_hdr(r, self.exposures_s, saturation_dn=cam.saturation_dn, dark_dn=b) * self.output_scale
+            for r, b, cam in zip(raws, black, self.cameras)
         ]
 
-    def black_images(self) -> list[np.ndarray]:
-        """The black frame of every camera (radiance under a black pattern), measured once."""
+    def black_bracket(self) -> list[list[np.ndarray]]:
+        """Raw black frames [camera][exposure] (mean of ``black_frames`` captures), measured once."""
         if self._black is None:
             black = np.zeros(self.projector_shape + (1,), np.float32)
-            acc = [np.zeros(s + (self.channels,)) for s in self.camera_shapes]
-            singles = []
-            for _ in range(max(1, self.black_frames)):
-                imgs = self._bracket(black)
-                singles.append(imgs)
-                for a, im in zip(acc, imgs):
-                    a += im
-            self._black = [(a / len(singles)).astype(np.float32) for a in acc]
-            if len(singles) >= 2:
-                # noise of one black-subtracted frame: spread of single frames, plus
-                # the (smaller) noise of the averaged black frame itself
-                n = len(singles)
+            n = max(1, self.black_frames)
+            singles = [self._raw_bracket(black) for _ in range(n)]
+            self._black = [
+                [np.mean([s[k][e] for s in singles], axis=0) for e in range(len(self.exposures_s))]
+                for k in range(len(self.cameras))
+            ]
+            if n >= 2:
+                # noise of one merged, black-subtracted image: spread of the merged
+                # single black brackets, plus the (smaller) noise of the mean black
+                merged = [self._merge(s) for s in singles]
                 self._sigma = [
-                    float(np.median(np.std(np.stack([s[k] for s in singles]), axis=0, ddof=1)) * np.sqrt(1 + 1 / n))
+                    float(np.median(np.std(np.stack([m[k] for m in merged]), axis=0, ddof=1)) * np.sqrt(1 + 1 / n))
                     for k in range(len(self.cameras))
                 ]
             else:
                 self._sigma = [0.0] * len(self.cameras)
         return self._black
 
+    def black_images(self) -> list[np.ndarray]:
+        """Radiance (output units) every camera reads under a black pattern, before any
+        subtraction: dark level, projector black level and ambient light together."""
+        return [
+            (merge_linear_hdr(b, self.exposures_s, saturation_dn=cam.saturation_dn) * self.output_scale)
+            for b, cam in zip(self.black_bracket(), self.cameras)
+        ]
+
     def acquire(self, pattern: np.ndarray) -> list[np.ndarray]:
         p = validate_pattern(pattern, self.projector_shape, self.channels)
-        black = self.black_images()
-        imgs = self._bracket(p)
+        self.black_bracket()
+        imgs = self._merge(self._raw_bracket(p))
         self.frames_acquired += 1
-        return [(im - b).astype(np.float32) for im, b in zip(imgs, black)]
+        return [im.astype(np.float32) for im in imgs]
 
     def noise_sigma(self) -> list[float]:
         """Noise std of one acquired image, measured from the black frames."""
-        self.black_images()
+        self.black_bracket()
         assert self._sigma is not None
         return list(self._sigma)

@@ -20,10 +20,10 @@ from ..interfaces import Camera, Projector, validate_pattern
 __all__ = ["SensorModel", "SimulatedProjector", "SimulatedCamera"]
 
 _BAYER_CODES = {
-    "RGGB": cv2.COLOR_BayerRG2RGB,
-    "BGGR": cv2.COLOR_BayerBG2RGB,
-    "GRBG": cv2.COLOR_BayerGR2RGB,
-    "GBRG": cv2.COLOR_BayerGB2RGB,
+    "RGGB": cv2.COLOR_BayerRGGB2RGB,
+    "BGGR": cv2.COLOR_BayerBGGR2RGB,
+    "GRBG": cv2.COLOR_BayerGRBG2RGB,
+    "GBRG": cv2.COLOR_BayerGBRG2RGB,
 }
 
 
