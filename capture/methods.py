@@ -5,3 +5,4 @@ methods here (one import line each).
 """
 
 from . import brute_force  # noqa: F401
+from . import adaptive  # noqa: F401

@@ -1,0 +1,350 @@
+"""Adaptive multiplexed illumination (the seed's Section 3.2) with hierarchical assembly
+(Section 3.3 and Appendix B).
+
+Two methods share one planner:
+
+``adaptive-pixel``
+    Section 3.2: subdivide from the floodlit frame down to single pixels; a candidate
+    block measured below the noise threshold is culled (its energy is lost — the seed's
+    Fig. 7 failure). The result is one full-resolution level.
+``adaptive-hierarchical``
+    Appendix B: a candidate block measured below the threshold is *stored* at its level
+    and not subdivided further for that camera pixel, so each entry's energy lives at
+    exactly one level, the finest at which it was still measured above the noise.
+
+The planner, level by level (grids from :func:`reflectance6d.transport.block_hierarchy`,
+so any projector size works):
+
+1. every camera pixel ``k`` (of every camera: rows of all cameras are stacked) holds a
+   candidate set ``B_k`` of blocks; level 1 is the whole projector;
+2. all pairs within one ``B_k`` conflict; the union over all pixels of all cameras is
+   coloured greedily (:mod:`capture.coloring`), and each colour is one frame lighting
+   all its blocks at once; blocks in no candidate set are culled (never lit);
+3. in the frame of its block's colour each candidate pair ``(k, B)`` reads pixel
+   ``k``'s value (no other candidate of ``k`` is lit in that frame): exactly 0 →
+   nothing; a single-pixel block → a full-resolution entry; below threshold →
+   stored at this level (hierarchical) or culled (pixel); otherwise ``B``'s children
+   join ``B_k`` for the next level.
+
+Additions to the seed, each a setting:
+
+- ``subtract_stored`` (hierarchical): blocks already stored for pixel ``k`` at a coarser
+  level are lit again as parts of other pixels' candidates; their contribution to ``k``
+  is predicted from the stored value (uniform over the block) and subtracted before
+  the value is read, so sub-threshold energy is not counted twice.
+- ``max_candidates`` / ``max_pairs``: bounds on the candidate sets (per camera pixel, and
+  over all pixels of all cameras). A pixel that would exceed them stops subdividing:
+  its blocks are stored at the current level (hierarchical) or culled (pixel). A
+  diffusely lit scene where every block conflicts thus degrades towards a brute-force
+  scan of blocks at the coarsest level that fits, with bounded memory.
+
+The plan is a deterministic function of the frames it observed (stable sorts, fixed
+hashes), so replaying a journal into a fresh plan reproduces it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from reflectance6d.errors import ConfigError, ShapeError
+from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
+
+from .adaptive_grid import expand_children, pixel_of_single_block, single_pixel_blocks
+from .coloring import color_cliques, lattice_color_cliques, unique_cliques
+from .plan import Method, Plan, check_frames, register_method
+
+__all__ = ["AdaptiveSettings", "AdaptivePlan", "AdaptivePixel", "AdaptiveHierarchical"]
+
+
+@dataclass(frozen=True)
+class AdaptiveSettings:
+    """threshold : noise threshold in the rig's linear units; a value at or below it is
+        "not measured". None = ``threshold_sigmas`` × the rig's measured noise sigma
+        (filled in by :func:`capture.plan.capture`; 0 if the plan is built directly)
+    threshold_sigmas : multiple of the noise sigma used when threshold is None
+    subtract_stored : hierarchical only; subtract the predicted light of blocks stored
+        at coarser levels before reading a value (see the module docstring)
+    max_candidates : most candidate blocks one camera pixel may hold at a level
+    max_pairs : most candidate (pixel, block) pairs over all cameras at a level
+    coloring : "greedy" (most conflicts first), "lattice" (a periodic colouring of the
+        block grid, repaired greedily where a clique is wider than the period) or
+        "best" (both; the one with fewer colours = fewer frames)
+    """
+
+    threshold: float | None = None
+    threshold_sigmas: float = 3.0
+    subtract_stored: bool = True
+    max_candidates: int = 256
+    max_pairs: int = 20_000_000
+    coloring: str = "best"
+
+    def __post_init__(self) -> None:
+        if self.threshold is not None and not (np.isfinite(self.threshold) and self.threshold >= 0):
+            raise ConfigError(f"threshold={self.threshold} must be a finite value >= 0 (or None)")
+        if self.max_candidates < 4:
+            raise ConfigError(f"max_candidates={self.max_candidates} must be >= 4 (one block's children)")
+        if self.coloring not in ("greedy", "lattice", "best"):
+            raise ConfigError(f"coloring={self.coloring!r}; expected 'greedy', 'lattice' or 'best'")
+        if self.max_pairs < 1:
+            raise ConfigError(f"max_pairs={self.max_pairs} must be >= 1")
+
+
+class AdaptivePlan(Plan):
+    """The adaptive planner; ``hierarchical`` selects Appendix B's storage."""
+
+    def __init__(self, projector_shape, camera_shapes, channels, settings: AdaptiveSettings, *, hierarchical: bool):
+        super().__init__(projector_shape, camera_shapes, channels)
+        if not self.camera_shapes:
+            raise ConfigError("an adaptive plan needs at least one camera")
+        self.settings = settings
+        self.hierarchical = bool(hierarchical)
+        self.threshold = float(settings.threshold or 0.0)
+        self.grids = block_hierarchy(self.projector_shape)
+        sizes = [h * w for h, w in self.camera_shapes]
+        self._row_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.n_rows = int(self._row_offsets[-1])
+        # per level: lists of (rows, blocks, values); full-resolution entries separately
+        self._stored: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in self.grids]
+        self._final: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._requests: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        # statistics
+        self.frames_per_level: list[int] = []
+        self.level_compute_s: list[float] = []
+        self.culled_entries = 0
+        self.culled_energy = np.zeros(self.channels)
+        self.capped_pixels = 0
+        self.max_clique = 0
+        self._done = False
+        self._start_level(0, np.arange(self.n_rows, dtype=np.int64), np.zeros(self.n_rows, np.int64))
+
+    # -- level set-up ---------------------------------------------------------------
+    def _start_level(self, level: int, rows: np.ndarray, blocks: np.ndarray) -> None:
+        """rows, blocks : candidate pairs for ``level``, sorted by row then block."""
+        t0 = time.perf_counter()
+        self.level = level
+        grid = self.grids[level]
+        if rows.size == 0:
+            self._done = True
+            return
+        counts = np.bincount(rows - rows.min(), minlength=1)
+        self.max_clique = max(self.max_clique, int(counts.max()))
+        clique, member = unique_cliques(rows, blocks)
+        colour = self._color(clique, member, grid)
+        active = np.zeros(grid.n_blocks, bool)
+        active[blocks] = True
+        colour[~active] = -1
+        n_colours = int(colour.max()) + 1
+        pair_colour = colour[blocks]
+        order = np.argsort(pair_colour, kind="stable")
+        self._rows = rows[order]
+        self._blocks = blocks[order]
+        self._bounds = np.searchsorted(pair_colour[order], np.arange(n_colours + 1))
+        self._colour = colour.astype(np.int32)
+        self._block_of_pixel = grid.block_of_pixel().astype(np.int32)
+        self._single = single_pixel_blocks(grid)
+        self.n_colours = n_colours
+        self._frame_in_level = 0
+        self.frames_per_level.append(n_colours)
+        self._build_prediction(level)
+        self.level_compute_s.append(time.perf_counter() - t0)
+
+    def _color(self, clique, member, grid) -> np.ndarray:
+        how = self.settings.coloring
+        best = None
+        if how in ("greedy", "best"):
+            best = color_cliques(clique, member, grid.n_blocks)
+        if how in ("lattice", "best"):
+            lat = lattice_color_cliques(clique, member, grid.grid_shape)
+            if best is None or lat[1] < best[1]:
+                best = lat
+        return best[0].copy()
+
+    def _build_prediction(self, level: int) -> None:
+        """Sparse matrices of the entries stored at coarser levels (for subtract_stored)."""
+        self._pred = None
+        if not (self.hierarchical and self.settings.subtract_stored):
+            return
+        rows, cols, vals, offsets, levels = [], [], [], [0], []
+        for lv in range(level):
+            parts = self._stored[lv]
+            if parts:
+                r = np.concatenate([p[0] for p in parts])
+                b = np.concatenate([p[1] for p in parts])
+                v = np.concatenate([p[2] for p in parts])
+                rows.append(r)
+                cols.append(b + offsets[-1])
+                vals.append(v)
+                levels.append(lv)
+                offsets.append(offsets[-1] + self.grids[lv].n_blocks)
+        if not rows:
+            return
+        r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        shape = (self.n_rows, offsets[-1])
+        mats = [sp.csr_array((v[:, k], (r, c)), shape=shape) for k in range(self.channels)]
+        self._pred = (mats, levels)
+
+    # -- ask / observe --------------------------------------------------------------
+    def next_pattern(self) -> np.ndarray | None:
+        if self._done:
+            return None
+        lit = self._colour == self._frame_in_level
+        return lit[self._block_of_pixel].reshape(self.projector_shape).astype(np.float32)
+
+    def observe(self, frames) -> None:
+        if self._done:
+            raise ShapeError("observe() called after the plan finished")
+        t0 = time.perf_counter()
+        frames = check_frames(frames, self.camera_shapes, self.channels)
+        y = np.concatenate([f.reshape(-1, self.channels) for f in frames], axis=0)
+        i = self._frame_in_level
+        lo, hi = self._bounds[i], self._bounds[i + 1]
+        rows, blocks = self._rows[lo:hi], self._blocks[lo:hi]
+        vals = y[rows].astype(np.float64)
+        if self._pred is not None and rows.size:
+            vals -= self._predicted(i)[rows]
+        self._classify(rows, blocks, vals)
+        self.frames_observed += 1
+        self._frame_in_level += 1
+        if self._frame_in_level == self.n_colours:
+            self._finish_level()
+        self.last_observe_s = time.perf_counter() - t0
+
+    def _predicted(self, colour: int) -> np.ndarray:
+        """(n_rows, C) light of the coarser stored entries under this frame's pattern."""
+        mats, levels = self._pred
+        pattern = (self._colour == colour)[self._block_of_pixel].reshape(self.projector_shape)
+        frac = np.concatenate([
+            self.grids[lv].block_sums(pattern)[:, 0] / self.grids[lv].block_areas() for lv in levels
+        ])
+        return np.stack([m @ frac for m in mats], axis=1)
+
+    def _classify(self, rows, blocks, vals) -> None:
+        thr = self.threshold
+        strength = vals.max(axis=1)
+        nonzero = np.any(vals != 0, axis=1)
+        final = self._single[blocks]
+        above = strength > thr
+        if self.hierarchical:
+            keep_final = final & nonzero
+            store = ~final & ~above & nonzero
+            if store.any():
+                self._stored[self.level].append((rows[store], blocks[store], vals[store]))
+        else:
+            keep_final = final & above
+            cull = ~final & ~above & nonzero
+            self.culled_entries += int(cull.sum())
+            self.culled_energy += vals[cull].sum(axis=0)
+            cull_final = final & ~above & nonzero
+            self.culled_entries += int(cull_final.sum())
+            self.culled_energy += vals[cull_final].sum(axis=0)
+        if keep_final.any():
+            cols = pixel_of_single_block(blocks[keep_final], self.grids[self.level])
+            self._final.append((rows[keep_final], cols, vals[keep_final]))
+        req = ~final & above
+        if req.any():
+            self._requests.append((rows[req], blocks[req], vals[req]))
+
+    def _finish_level(self) -> None:
+        level = self.level
+        if not self._requests or level + 1 >= len(self.grids):
+            self._requests = []
+            self._done = True
+            return
+        r = np.concatenate([q[0] for q in self._requests])
+        b = np.concatenate([q[1] for q in self._requests])
+        v = np.concatenate([q[2] for q in self._requests])
+        self._requests = []
+        which, child = expand_children(b, self.grids[level], self.grids[level + 1])
+        crow = r[which]
+        # bounds on the candidate sets: stop the pixels with the most candidates
+        counts = np.bincount(crow, minlength=self.n_rows)
+        stop = counts > self.settings.max_candidates
+        total = int(counts[~stop].sum())
+        if total > self.settings.max_pairs:
+            cand = np.flatnonzero(~stop & (counts > 0))
+            order = cand[np.lexsort((cand, -counts[cand]))]
+            cum = total - np.cumsum(counts[order])
+            n_stop = int(np.searchsorted(-cum, -self.settings.max_pairs)) + 1
+            stop[order[:n_stop]] = True
+        if stop.any():
+            self.capped_pixels += int(stop.sum())
+            s = stop[r]
+            if self.hierarchical:
+                self._stored[level].append((r[s], b[s], v[s]))
+            else:
+                self.culled_entries += int(s.sum())
+                self.culled_energy += v[s].sum(axis=0)
+            keep = ~stop[crow]
+            crow, child = crow[keep], child[keep]
+        order = np.lexsort((child, crow))
+        self._start_level(level + 1, crow[order], child[order])
+
+    # -- result ---------------------------------------------------------------------
+    def result(self) -> list[Transport]:
+        out = []
+        pix = self.grids[-1]
+        n_proj = pix.n_blocks
+        for k, shape in enumerate(self.camera_shapes):
+            lo, hi = self._row_offsets[k], self._row_offsets[k + 1]
+            n_cam = int(hi - lo)
+            levels = []
+            if self.hierarchical:
+                for lv, parts in enumerate(self._stored[:-1]):
+                    m = _collect(parts, lo, hi, (n_cam, self.grids[lv].n_blocks), self.channels)
+                    if m is not None:
+                        levels.append(TransportLevel(self.grids[lv], m))
+            m = _collect(self._final, lo, hi, (n_cam, n_proj), self.channels)
+            if m is None:
+                m = SparseTransport.empty((n_cam, n_proj), self.channels)
+            levels.append(TransportLevel(pix, m))
+            meta = {
+                "method": "adaptive-hierarchical" if self.hierarchical else "adaptive-pixel",
+                "frames": self.frames_observed,
+                "frames_per_level": list(self.frames_per_level),
+                "threshold": self.threshold,
+                "culled_entries": self.culled_entries,
+                "capped_pixels": self.capped_pixels,
+            }
+            out.append(Transport(shape, self.projector_shape, tuple(levels), meta))
+        return out
+
+
+def _collect(parts, lo, hi, shape, channels) -> SparseTransport | None:
+    if not parts:
+        return None
+    r = np.concatenate([p[0] for p in parts])
+    sel = (r >= lo) & (r < hi)
+    if not sel.any():
+        return None
+    c = np.concatenate([p[1] for p in parts])[sel]
+    v = np.concatenate([p[2] for p in parts])[sel]
+    return SparseTransport.from_coo(r[sel] - lo, c, v, shape, drop_zeros=True)
+
+
+class _AdaptiveMethod(Method):
+    Settings = AdaptiveSettings
+    hierarchical: bool
+
+    def plan(self, projector_shape, camera_shapes, *, channels=1, settings=None):
+        return AdaptivePlan(projector_shape, camera_shapes, channels, settings or AdaptiveSettings(),
+                            hierarchical=self.hierarchical)
+
+
+@register_method
+class AdaptivePixel(_AdaptiveMethod):
+    """Section 3.2: pixel-level adaptive multiplexed illumination (sub-threshold blocks culled)."""
+
+    name = "adaptive-pixel"
+    hierarchical = False
+
+
+@register_method
+class AdaptiveHierarchical(_AdaptiveMethod):
+    """Sections 3.2–3.3 + Appendix B: adaptive illumination with hierarchical assembly."""
+
+    name = "adaptive-hierarchical"
+    hierarchical = True
