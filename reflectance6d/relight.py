@@ -1,0 +1,300 @@
+"""Relighting a captured 6D field: primal, dual, incident 4D light fields and lights.
+
+In the dual domain every view (camera position) becomes a virtual projector. A light
+is one 2D pattern ``c''_k`` (camera resolution, linear units) per view ``k``, and the
+relit image from the projector's viewpoint is
+
+    p'' = Σ_k Σ_l f_l(T_klᵀ c''_k)            (Hp, Wp, C)
+
+with ``T_kl`` level ``l`` of view ``k`` and ``f_l`` its upsampling to projector
+resolution (block totals / block area, then ``box`` or ``bicubic`` as in
+:meth:`Transport.dual`). The sums over views and row blocks run in float64, the
+per-level totals are summed over views before upsampling (``f_l`` is linear).
+
+Functions (``field`` is a :class:`~reflectance6d.store.FieldStore`, a path, a
+:class:`~reflectance6d.relight_tasks.MemorySource`, a Transport, a sequence of
+Transports (keys ``0:0, 1:0, ...``) or a mapping key → Transport)::
+
+    dual(field, lights)                    # lights: {key: image | weight} or (n_keys, Hc, Wc[, C])
+    area_light(field, weights=None)        # uniform patterns weighted over views (soft shadows)
+    point_light(field, key, aim=(x, y), radius_px=8)                       # a spot, aimed by pixel
+    point_light(field, key, direction_in_world=d, half_angle_rad=0.1)      # ... or by direction
+    matte(field, key, image)               # an image at camera resolution as one view's pattern
+    primal(field, pattern)                 # c_k = T_k p for every view → {key: (Hc, Wc, C)}
+
+Every function takes ``executor=`` (an Executor or a spec for
+:func:`reflectance6d.executors.open_executor`; default serial) and ``progress=``.
+Inputs are validated before any work: wrong shapes, unknown views, NaN or inf raise
+ShapeError / StoreError naming the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from .errors import ConfigError, ShapeError, StoreError
+from .executors import executor_workers, open_executor, run_tasks
+from .relight_tasks import MemorySource, StoreSource, as_source, dual_task, grid_id, plan_tasks, primal_task
+from .store_layout import ViewKey, parse_key
+from .transport import as_pattern
+
+__all__ = [
+    "dual",
+    "primal",
+    "area_light",
+    "point_light",
+    "matte",
+    "normalise_lights",
+    "spot_pattern",
+    "cone_pattern",
+    "MemorySource",
+    "StoreSource",
+]
+
+_TASKS_PER_WORKER = 2
+
+
+# ---------------------------------------------------------------------- light fields
+
+
+def normalise_lights(source, lights) -> dict[ViewKey, np.ndarray]:
+    """Validate a light field against the field's views.
+
+    lights : mapping key → image (Hc, Wc[, C]) or scalar weight (a uniform pattern), or
+        an array (n_keys, Hc, Wc[, C]) holding one pattern per view in ``keys()`` order
+    returns key → (Hc·Wc, C) float64
+    """
+    keys = source.keys()
+    if isinstance(lights, Mapping):
+        items = [(parse_key(k), v) for k, v in lights.items()]
+    else:
+        arr = np.asarray(lights)
+        if arr.ndim not in (3, 4):
+            raise ShapeError(
+                f"light field array has shape {arr.shape}; expected (n_keys={len(keys)}, Hc, Wc[, C]) "
+                "or a mapping key → pattern"
+            )
+        if arr.shape[0] != len(keys):
+            raise ShapeError(f"light field has {arr.shape[0]} patterns, the field has {len(keys)} views")
+        items = list(zip(keys, arr))
+    if not items:
+        raise ShapeError("the light field is empty: give at least one view's pattern")
+    known = set(keys)
+    out: dict[ViewKey, np.ndarray] = {}
+    c = source.channels
+    for key, value in items:
+        if key not in known:
+            raise StoreError(f"light given for view {key}, which the field does not have (views: {', '.join(map(str, keys))})")
+        if key in out:
+            raise ConfigError(f"light given twice for view {key}")
+        v = source.view(key)
+        if np.ndim(value) == 0:
+            w = float(value)
+            if not math.isfinite(w):
+                raise ShapeError(f"weight {value!r} of view {key} is not finite")
+            out[key] = np.full((v.n_camera, c), w)
+            continue
+        p = as_pattern(value, v.camera_shape, name=f"light pattern of view {key}")
+        if p.shape[2] not in (1, c):
+            raise ShapeError(f"light pattern of view {key} has {p.shape[2]} channels, the field has {c}")
+        p = p.reshape(v.n_camera, p.shape[2])
+        out[key] = np.ascontiguousarray(np.repeat(p, c, axis=1) if p.shape[1] == 1 and c > 1 else p)
+    return out
+
+
+def dual(
+    field,
+    lights,
+    *,
+    upsample: str = "bicubic",
+    executor=None,
+    progress: bool = False,
+) -> np.ndarray:
+    """The dual image ``p'' = Σ_k Σ_l f_l(T_klᵀ c''_k)`` → (Hp, Wp, C) float64.
+
+    lights : see :func:`normalise_lights`
+    upsample : "bicubic" (as in the seed) or "box" (exact block energy)
+    """
+    if upsample not in ("bicubic", "box"):
+        raise ConfigError(f"upsample={upsample!r} is not 'bicubic' or 'box'")
+    source = as_source(field)
+    y = normalise_lights(source, lights)
+    rb = source.row_block
+    active = {}
+    for key, yk in y.items():
+        v = source.view(key)
+        rows = v.camera_shape[1] * rb
+        nz = np.any(yk != 0, axis=1)
+        n_rb = math.ceil(v.camera_shape[0] / rb)
+        active[key] = np.array([nz[i * rows : (i + 1) * rows].any() for i in range(n_rb)], bool)
+    grids = {}
+    hp, wp = source.projector_shape
+    out = np.zeros((hp, wp, source.channels))
+    with open_executor(executor) as ex:
+        tasks = plan_tasks(source, sorted(y), executor_workers(ex) * _TASKS_PER_WORKER, active_rows=active)
+        args = []
+        for t in tasks:
+            items = []
+            for key, level, r0, r1 in t:
+                g = source.view(key).levels[level].grid
+                gid = grid_id(g)
+                grids[gid] = g
+                items.append((key, level, r0, r1, gid, g.n_blocks, y[key][r0:r1]))
+            args.append((source, items))
+        results = run_tasks(ex, dual_task, args, label="relight dual", progress=progress)
+    totals: dict[str, np.ndarray] = {}
+    for r in results:
+        for gid, t in r.items():
+            if gid in totals:
+                totals[gid] += t
+            else:
+                totals[gid] = t
+    for gid, t in totals.items():
+        g = grids[gid]
+        out += g.expand(t / g.block_areas()[:, None], mode=upsample)
+    return out
+
+
+def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) -> dict[ViewKey, np.ndarray]:
+    """Camera images ``c_k = T_k p`` of every (selected) view → {key: (Hc, Wc, C) float64}.
+
+    pattern : projector image (Hp, Wp[, C]) in linear units (1 = full intensity)
+    """
+    source = as_source(field)
+    p = as_pattern(pattern, source.projector_shape, name="projector pattern")
+    c = source.channels
+    if p.shape[2] not in (1, c):
+        raise ShapeError(f"projector pattern has {p.shape[2]} channels, the field has {c}")
+    if p.shape[2] == 1 and c > 1:
+        p = np.repeat(p, c, axis=2)
+    ks = source.keys() if keys is None else [parse_key(k) for k in keys]
+    views = {k: source.view(k) for k in ks}
+    out = {k: np.zeros((v.n_camera, c)) for k, v in views.items()}
+    with open_executor(executor) as ex:
+        tasks = plan_tasks(source, ks, executor_workers(ex) * _TASKS_PER_WORKER)
+        results = run_tasks(ex, primal_task, [(source, t, p) for t in tasks], label="relight primal", progress=progress)
+    for r in results:
+        for key, r0, r1, vals in r:
+            out[key][r0:r1] += vals
+    return {k: out[k].reshape(views[k].camera_shape + (c,)) for k in ks}
+
+
+# ---------------------------------------------------------------------- lights
+
+
+def area_light(field, weights: Mapping | None = None, *, upsample: str = "bicubic", executor=None,
+               progress: bool = False) -> np.ndarray:
+    """An area light over views: every covered view lit by a uniform pattern of its
+    weight (default: all views, weight 1). Its dual image shows soft shadows."""
+    source = as_source(field)
+    lights = {k: 1.0 for k in source.keys()} if weights is None else dict(weights)
+    return dual(source, lights, upsample=upsample, executor=executor, progress=progress)
+
+
+def spot_pattern(camera_shape, aim, radius_px: float, *, edge_px: float = 1.0) -> np.ndarray:
+    """(Hc, Wc) a disk of ``radius_px`` around camera pixel ``aim = (x, y)``, 1 inside,
+    falling smoothly to 0 over ``edge_px`` (pixel centres at integer coordinates)."""
+    hc, wc = camera_shape
+    x0, y0 = (float(v) for v in aim)
+    if not (math.isfinite(x0) and math.isfinite(y0)):
+        raise ShapeError(f"aim {aim!r} is not finite")
+    if not radius_px > 0:
+        raise ConfigError(f"radius_px={radius_px} must be positive")
+    yy, xx = np.mgrid[0:hc, 0:wc]
+    r = np.hypot(xx - x0, yy - y0)
+    return _smooth_edge(r, float(radius_px), float(edge_px))
+
+
+def cone_pattern(camera: dict, camera_shape, direction_in_world, half_angle_rad: float, *,
+                 edge_rad: float | None = None) -> np.ndarray:
+    """(Hc, Wc) the camera pixels whose rays lie within ``half_angle_rad`` of a direction.
+
+    camera : the view's calibration record (``lensmodel``, ``intrinsics``,
+        ``cam_from_world``); rays come from ``mrcal.unproject``
+    direction_in_world : (3,) the light's central direction, world frame
+    """
+    import mrcal
+
+    if not half_angle_rad > 0:
+        raise ConfigError(f"half_angle_rad={half_angle_rad} must be positive")
+    d = np.asarray(direction_in_world, np.float64)
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-12:
+        raise ShapeError(f"direction_in_world={direction_in_world!r} must be a finite non-zero 3-vector")
+    try:
+        lens = camera["lensmodel"]
+        intr = np.asarray(camera["intrinsics"], np.float64)
+        cam_from_world = np.asarray(camera["cam_from_world"], np.float64)
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"camera calibration lacks {exc}; needs lensmodel, intrinsics, cam_from_world") from exc
+    hc, wc = camera_shape
+    yy, xx = np.mgrid[0:hc, 0:wc]
+    q = np.stack([xx.ravel(), yy.ravel()], axis=1).astype(np.float64)
+    rays = mrcal.unproject(q, lens, intr, normalize=True)
+    d_cam = cam_from_world[:3, :3] @ (d / np.linalg.norm(d))
+    ang = np.arccos(np.clip(rays @ d_cam, -1.0, 1.0)).reshape(hc, wc)
+    edge = half_angle_rad * 0.05 if edge_rad is None else edge_rad
+    return _smooth_edge(ang, float(half_angle_rad), float(edge))
+
+
+def point_light(
+    field,
+    key,
+    *,
+    aim=None,
+    radius_px: float | None = None,
+    direction_in_world=None,
+    half_angle_rad: float | None = None,
+    intensity: float = 1.0,
+    calibration: dict | None = None,
+    upsample: str = "bicubic",
+    executor=None,
+    progress: bool = False,
+) -> np.ndarray:
+    """A point light at one view's position with directional control.
+
+    Aim it by camera pixel (``aim=(x, y)``, ``radius_px``) or by a world direction and a
+    cone (``direction_in_world``, ``half_angle_rad``; needs the view's camera
+    calibration, read from the store or given as ``calibration``). Neither: the
+    light shines in every direction the view saw (a uniform pattern).
+    """
+    source = as_source(field)
+    key = parse_key(key)
+    v = source.view(key)
+    if aim is not None and direction_in_world is not None:
+        raise ConfigError("give either aim (pixel) or direction_in_world, not both")
+    if aim is not None:
+        pattern = spot_pattern(v.camera_shape, aim, 8.0 if radius_px is None else radius_px)
+    elif direction_in_world is not None:
+        if half_angle_rad is None:
+            raise ConfigError("direction_in_world needs half_angle_rad (the cone's half angle, radians)")
+        cam = calibration
+        if cam is None:
+            if not isinstance(source, StoreSource):
+                raise ConfigError("a directional light on an in-memory field needs calibration= (the view's camera model)")
+            cams = source.store.calibration(key.position).get("cameras")
+            if not cams or key.view >= len(cams):
+                raise StoreError(f"position {key.position} has no camera calibration for view {key.view}; aim by pixel instead")
+            cam = cams[key.view]
+        pattern = cone_pattern(cam, v.camera_shape, direction_in_world, half_angle_rad)
+    else:
+        pattern = np.ones(v.camera_shape)
+    if not math.isfinite(intensity):
+        raise ShapeError(f"intensity {intensity!r} is not finite")
+    return dual(source, {key: pattern * float(intensity)}, upsample=upsample, executor=executor, progress=progress)
+
+
+def matte(field, key, image, *, upsample: str = "bicubic", executor=None, progress: bool = False) -> np.ndarray:
+    """An image at the view's camera resolution (Hc, Wc[, C]) applied as its pattern."""
+    source = as_source(field)
+    return dual(source, {parse_key(key): image}, upsample=upsample, executor=executor, progress=progress)
+
+
+def _smooth_edge(distance: np.ndarray, radius: float, edge: float) -> np.ndarray:
+    """1 for distance ≤ radius − edge/2, 0 beyond radius + edge/2, smoothstep between."""
+    if edge <= 0:
+        return (distance <= radius).astype(np.float64)
+    t = np.clip((radius + edge / 2 - distance) / edge, 0.0, 1.0)
+    return t * t * (3 - 2 * t)

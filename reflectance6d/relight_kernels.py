@@ -1,0 +1,216 @@
+"""Sparse products of multi-channel CSR blocks, accumulated in float64 (numba).
+
+The relight work is two products over a CSR block (rows = camera pixels, columns =
+projector blocks, C values per entry):
+
+- :func:`rmatvec_into` (dual): ``out[j, c] += Σ_i T[i, j, c] · y[i, c]``
+- :func:`matvec` (primal):    ``out[i, c]  = Σ_j T[i, j, c] · x[j, c]``
+
+Both read the index array once for all channels, accumulate in float64 whatever the
+stored value type, and release the GIL (so a thread pool runs them in parallel).
+float16 values are read as their raw bits (``uint16``) through a 65536-entry float64
+table (numba has no float16 arrays): values stay 2 bytes in memory, exactly as stored.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .errors import ShapeError
+
+__all__ = ["rmatvec_into", "matvec", "F16_TABLE", "kernel_values"]
+
+
+def _f16_table() -> np.ndarray:
+    t = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float64)
+    t[~np.isfinite(t)] = 0.0  # never stored (writers reject non-finite values)
+    return t
+
+
+F16_TABLE = _f16_table()
+
+
+# The float16 and float kernels differ only in how a value is read (VAL below).
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _rmatvec_f16(indptr, indices, data, table, y, out):  # pragma: no cover - compiled
+    n = indptr.shape[0] - 1
+    nc = data.shape[1]
+    if nc == 3:  # unrolled: the common RGB case
+        for i in range(n):
+            y0 = y[i, 0]
+            y1 = y[i, 1]
+            y2 = y[i, 2]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                out[j, 0] += table[data[p, 0]] * y0
+                out[j, 1] += table[data[p, 1]] * y1
+                out[j, 2] += table[data[p, 2]] * y2
+    elif nc == 1:
+        for i in range(n):
+            y0 = y[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                out[indices[p], 0] += table[data[p, 0]] * y0
+    else:
+        for i in range(n):
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                for c in range(nc):
+                    out[j, c] += table[data[p, c]] * y[i, c]
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _matvec_f16(indptr, indices, data, table, x, out):  # pragma: no cover - compiled
+    n = indptr.shape[0] - 1
+    nc = data.shape[1]
+    if nc == 3:
+        for i in range(n):
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                a0 += table[data[p, 0]] * x[j, 0]
+                a1 += table[data[p, 1]] * x[j, 1]
+                a2 += table[data[p, 2]] * x[j, 2]
+            out[i, 0] = a0
+            out[i, 1] = a1
+            out[i, 2] = a2
+    elif nc == 1:
+        for i in range(n):
+            a0 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                a0 += table[data[p, 0]] * x[indices[p], 0]
+            out[i, 0] = a0
+    else:
+        acc = np.zeros(nc)
+        for i in range(n):
+            for c in range(nc):
+                acc[c] = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                for c in range(nc):
+                    acc[c] += table[data[p, c]] * x[j, c]
+            for c in range(nc):
+                out[i, c] = acc[c]
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _rmatvec_f(indptr, indices, data, table, y, out):  # pragma: no cover - compiled
+    n = indptr.shape[0] - 1
+    nc = data.shape[1]
+    if nc == 3:  # unrolled: the common RGB case
+        for i in range(n):
+            y0 = y[i, 0]
+            y1 = y[i, 1]
+            y2 = y[i, 2]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                out[j, 0] += np.float64(data[p, 0]) * y0
+                out[j, 1] += np.float64(data[p, 1]) * y1
+                out[j, 2] += np.float64(data[p, 2]) * y2
+    elif nc == 1:
+        for i in range(n):
+            y0 = y[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                out[indices[p], 0] += np.float64(data[p, 0]) * y0
+    else:
+        for i in range(n):
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                for c in range(nc):
+                    out[j, c] += np.float64(data[p, c]) * y[i, c]
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _matvec_f(indptr, indices, data, table, x, out):  # pragma: no cover - compiled
+    n = indptr.shape[0] - 1
+    nc = data.shape[1]
+    if nc == 3:
+        for i in range(n):
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                a0 += np.float64(data[p, 0]) * x[j, 0]
+                a1 += np.float64(data[p, 1]) * x[j, 1]
+                a2 += np.float64(data[p, 2]) * x[j, 2]
+            out[i, 0] = a0
+            out[i, 1] = a1
+            out[i, 2] = a2
+    elif nc == 1:
+        for i in range(n):
+            a0 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                a0 += np.float64(data[p, 0]) * x[indices[p], 0]
+            out[i, 0] = a0
+    else:
+        acc = np.zeros(nc)
+        for i in range(n):
+            for c in range(nc):
+                acc[c] = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                for c in range(nc):
+                    acc[c] += np.float64(data[p, c]) * x[j, c]
+            for c in range(nc):
+                out[i, c] = acc[c]
+
+
+_NO_TABLE = np.zeros(0)
+
+
+def kernel_values(data: np.ndarray) -> np.ndarray:
+    """The in-memory value array the kernels take: float16 → its uint16 bits (no copy),
+    float32/float64 unchanged; C-contiguous (n, C)."""
+    d = np.ascontiguousarray(data)
+    if d.dtype == np.float16:
+        return d.view(np.uint16)
+    if d.dtype not in (np.float32, np.float64, np.uint16):
+        raise ShapeError(f"values of dtype {d.dtype} are not float16/float32/float64")
+    return d
+
+
+def _check(indptr, indices, data, vec, n_vec: int, name: str):
+    if indptr.dtype != np.int64 or indptr.ndim != 1:
+        raise ShapeError(f"indptr must be 1-D int64, got {indptr.dtype} {indptr.shape}")
+    if data.ndim != 2 or data.shape[0] != indices.shape[0]:
+        raise ShapeError(f"data {data.shape} does not match {indices.shape[0]} indices")
+    if vec.dtype != np.float64 or vec.ndim != 2 or vec.shape[0] != n_vec or vec.shape[1] != data.shape[1]:
+        raise ShapeError(f"{name} must be float64 ({n_vec}, {data.shape[1]}), got {vec.dtype} {vec.shape}")
+    if not vec.flags.c_contiguous:
+        raise ShapeError(f"{name} must be C-contiguous")
+
+
+def rmatvec_into(indptr, indices, data, y, out) -> None:
+    """``out += Tᵀ y`` per channel.
+
+    indptr (n + 1,) int64; indices (nnz,) uint32/int32; data (nnz, C) float16 bits
+    (uint16, see :func:`kernel_values`), float32 or float64; y (n, C) float64;
+    out (n_cols, C) float64, updated in place. Column indices must be < n_cols.
+    """
+    data = kernel_values(data)
+    _check(indptr, indices, data, y, indptr.shape[0] - 1, "y")
+    if out.dtype != np.float64 or out.ndim != 2 or out.shape[1] != data.shape[1] or not out.flags.c_contiguous:
+        raise ShapeError(f"out must be C-contiguous float64 (n_cols, {data.shape[1]}), got {out.dtype} {out.shape}")
+    if data.dtype == np.uint16:
+        _rmatvec_f16(indptr, indices, data, F16_TABLE, y, out)
+    else:
+        _rmatvec_f(indptr, indices, data, _NO_TABLE, y, out)
+
+
+def matvec(indptr, indices, data, x) -> np.ndarray:
+    """``T x`` per channel → (n, C) float64. x (n_cols, C) float64 (see rmatvec_into)."""
+    data = kernel_values(data)
+    n = indptr.shape[0] - 1
+    if x.dtype != np.float64 or x.ndim != 2 or x.shape[1] != data.shape[1] or not x.flags.c_contiguous:
+        raise ShapeError(f"x must be C-contiguous float64 (n_cols, {data.shape[1]}), got {x.dtype} {x.shape}")
+    out = np.empty((n, data.shape[1]))
+    if data.dtype == np.uint16:
+        _matvec_f16(indptr, indices, data, F16_TABLE, x, out)
+    else:
+        _matvec_f(indptr, indices, data, _NO_TABLE, x, out)
+    return out

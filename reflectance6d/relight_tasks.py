@@ -1,0 +1,289 @@
+"""Sources of transport rows and the picklable tasks that relight over them.
+
+A *source* serves CSR rows of any view and level:
+
+- :class:`StoreSource`: a field store on disk, reopened by path inside each task (so
+  it works in worker processes and on Dask workers that see the same path);
+- :class:`MemorySource`: views held in memory (from Transports, or a field loaded
+  with :meth:`MemorySource.from_store`); use it with the serial or a thread executor
+  (a process executor would pickle the arrays into every task).
+
+Work is split into *units* (view, level, block of camera rows) and the units into
+tasks of roughly equal entry counts; a task accumulates its units in float64 and
+returns per-grid block totals (dual) or camera-row values (primal).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from .errors import ShapeError, StoreError
+from .relight_kernels import matvec, rmatvec_into
+from .store_layout import ViewKey, parse_key
+from .transport import BlockGrid, Transport
+
+__all__ = ["SourceView", "SourceLevel", "StoreSource", "MemorySource", "as_source", "plan_tasks",
+           "dual_task", "primal_task", "grid_id"]
+
+
+def grid_id(grid: BlockGrid) -> str:
+    """A stable identifier of a block grid (views with equal grids share it)."""
+    h = hashlib.blake2b(digest_size=12)
+    h.update(np.asarray(grid.y_edges, np.int64).tobytes())
+    h.update(b"|")
+    h.update(np.asarray(grid.x_edges, np.int64).tobytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class SourceLevel:
+    grid: BlockGrid
+    block_ptr: np.ndarray  # (n_row_blocks + 1,) entry offsets of the row blocks
+
+
+@dataclass(frozen=True, eq=False)
+class SourceView:
+    key: ViewKey
+    camera_shape: tuple[int, int]
+    levels: tuple[SourceLevel, ...]
+
+    @property
+    def n_camera(self) -> int:
+        return self.camera_shape[0] * self.camera_shape[1]
+
+
+class StoreSource:
+    """Rows read from a field store by path (each task opens the store itself)."""
+
+    def __init__(self, store) -> None:
+        from .store import FieldStore
+
+        self.path = str(store.path if isinstance(store, FieldStore) else Path(store))
+        self._store = store if isinstance(store, FieldStore) else None
+
+    def __getstate__(self):
+        return {"path": self.path}
+
+    def __setstate__(self, state):
+        self.path = state["path"]
+        self._store = None
+
+    @property
+    def store(self):
+        if self._store is None:
+            from .store import FieldStore
+
+            self._store = FieldStore.open(self.path, "r")
+        return self._store
+
+    @property
+    def projector_shape(self) -> tuple[int, int]:
+        return self.store.projector_shape
+
+    @property
+    def channels(self) -> int:
+        return self.store.channels
+
+    @property
+    def row_block(self) -> int:
+        return self.store.row_block
+
+    def keys(self) -> list[ViewKey]:
+        return self.store.keys()
+
+    def view(self, key) -> SourceView:
+        info = self.store.view_info(key)
+        return SourceView(info.key, info.camera_shape,
+                          tuple(SourceLevel(lv.grid, lv.block_ptr) for lv in info.levels))
+
+    def rows(self, key: ViewKey, level: int, r0: int, r1: int):
+        """(indptr from 0, indices, values) of camera pixels [r0, r1) of one level."""
+        ip, idx, dat = self.store.read_csr_raw(key, level, (r0, r1))
+        n_blocks = self.store.view_info(key).levels[level].grid.n_blocks
+        if idx.size and int(idx.max()) >= n_blocks:
+            raise StoreError(f"view {key} level {level}: column {int(idx.max())} outside {n_blocks} blocks (damaged store?)")
+        return ip, idx, dat
+
+
+class MemorySource:
+    """Views held in memory: ``{ViewKey: [(grid, indptr, indices, values), ...levels]}``."""
+
+    def __init__(self, views: dict, *, projector_shape, channels: int, camera_shapes: dict, row_block: int = 32) -> None:
+        self._views = views
+        self.projector_shape = tuple(int(v) for v in projector_shape)
+        self.channels = int(channels)
+        self._camera_shapes = camera_shapes
+        self.row_block = int(row_block)
+        self._meta = {}
+        for key, levels in views.items():
+            hc, wc = camera_shapes[key]
+            n = hc * wc
+            rpb = self.row_block * wc
+            n_rb = math.ceil(hc / self.row_block)
+            lv_meta = []
+            for li, (grid, indptr, indices, values) in enumerate(levels):
+                if indptr.shape != (n + 1,):
+                    raise ShapeError(f"view {key} level {li}: indptr {indptr.shape}, camera has {n} pixels")
+                if indices.size and int(indices.max()) >= grid.n_blocks:
+                    raise ShapeError(f"view {key} level {li}: column {int(indices.max())} outside {grid.n_blocks} blocks")
+                bp = indptr[np.minimum(np.arange(n_rb + 1) * rpb, n)]
+                lv_meta.append(SourceLevel(grid, bp))
+            self._meta[key] = SourceView(key, (hc, wc), tuple(lv_meta))
+
+    @classmethod
+    def from_transports(cls, transports, *, row_block: int = 32) -> "MemorySource":
+        """transports : a Transport (key 0:0), a sequence (keys 0:0, 1:0, ... one position
+        per transport) or a mapping key → Transport."""
+        if isinstance(transports, Transport):
+            transports = {ViewKey(0, 0): transports}
+        elif not isinstance(transports, Mapping):
+            transports = {ViewKey(k, 0): t for k, t in enumerate(transports)}
+        views, shapes = {}, {}
+        proj = channels = None
+        for key, t in transports.items():
+            key = parse_key(key)
+            if not isinstance(t, Transport):
+                raise ShapeError(f"view {key}: expected a Transport, got {type(t).__name__}")
+            if proj is None:
+                proj, channels = t.projector_shape, t.channels
+            if t.projector_shape != proj or t.channels != channels:
+                raise ShapeError(f"view {key} has projector {t.projector_shape}×{t.channels}, others {proj}×{channels}")
+            views[key] = [(lv.grid, np.asarray(lv.matrix.indptr, np.int64), np.ascontiguousarray(lv.matrix.indices),
+                           np.ascontiguousarray(lv.matrix.data)) for lv in t.levels]
+            shapes[key] = t.camera_shape
+        if not views:
+            raise ShapeError("no transports given")
+        return cls(views, projector_shape=proj, channels=channels, camera_shapes=shapes, row_block=row_block)
+
+    @classmethod
+    def from_store(cls, store, keys=None, *, progress: bool = False) -> "MemorySource":
+        """Load views of a field into memory, values kept in the stored dtype (float16
+        stays 2 bytes per value), for fast repeated relighting."""
+        from .progress import Progress
+
+        ks = store.keys() if keys is None else [parse_key(k) for k in keys]
+        views, shapes = {}, {}
+        with Progress("load", len(ks), enabled=progress) as bar:
+            for key in ks:
+                info = store.view_info(key)
+                views[key] = [(lv.grid,) + tuple(store.read_csr_raw(key, li)) for li, lv in enumerate(info.levels)]
+                shapes[key] = info.camera_shape
+                bar.update()
+        return cls(views, projector_shape=store.projector_shape, channels=store.channels,
+                   camera_shapes=shapes, row_block=store.row_block)
+
+    def keys(self) -> list[ViewKey]:
+        return sorted(self._views)
+
+    def view(self, key) -> SourceView:
+        key = parse_key(key)
+        if key not in self._meta:
+            raise StoreError(f"view {key} is not in this field; it has {[str(k) for k in self.keys()]}")
+        return self._meta[key]
+
+    def rows(self, key: ViewKey, level: int, r0: int, r1: int):
+        _grid, indptr, indices, values = self._views[key][level]
+        lo, hi = int(indptr[r0]), int(indptr[r1])
+        return indptr[r0 : r1 + 1] - lo, indices[lo:hi], values[lo:hi]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for lvs in self._views.values() for (_g, *arrs) in lvs for a in arrs)
+
+
+def as_source(field):
+    """FieldStore / path → StoreSource; Transport(s) → MemorySource; sources pass through."""
+    from .store import FieldStore
+
+    if isinstance(field, (StoreSource, MemorySource)):
+        return field
+    if isinstance(field, FieldStore):
+        return StoreSource(field)
+    if isinstance(field, (str, Path)):
+        return StoreSource(FieldStore.open(field, "r"))
+    return MemorySource.from_transports(field)
+
+
+# ---------------------------------------------------------------------- planning
+
+
+def plan_tasks(source, keys, n_tasks: int, *, active_rows: Mapping | None = None) -> list[list[tuple]]:
+    """Split the row blocks of the given views into ``n_tasks`` groups of similar nnz.
+
+    Returns a list of tasks, each a list of ``(key, level, r0, r1)`` camera-pixel row
+    ranges (consecutive row blocks of one level merged). ``active_rows[key]`` (a bool
+    array over row blocks) skips row blocks whose light is zero.
+    """
+    units = []
+    for key in keys:
+        v = source.view(key)
+        wc = v.camera_shape[1]
+        rpb = source.row_block * wc
+        for li, lv in enumerate(v.levels):
+            counts = np.diff(lv.block_ptr)
+            for rb, c in enumerate(counts.tolist()):
+                if c == 0:
+                    continue
+                if active_rows is not None and not active_rows[key][rb]:
+                    continue
+                units.append((key, li, rb * rpb, min((rb + 1) * rpb, v.n_camera), c))
+    if not units:
+        return []
+    total = sum(u[4] for u in units)
+    n_tasks = max(1, min(int(n_tasks), len(units)))
+    target = total / n_tasks
+    tasks: list[list[tuple]] = [[]]
+    acc = 0
+    for u in units:
+        if acc >= target * len(tasks) and len(tasks) < n_tasks:
+            tasks.append([])
+        t = tasks[-1]
+        if t and t[-1][0] == u[0] and t[-1][1] == u[1] and t[-1][3] == u[2]:
+            t[-1] = (u[0], u[1], t[-1][2], u[3])  # merge consecutive row blocks
+        else:
+            t.append((u[0], u[1], u[2], u[3]))
+        acc += u[4]
+    return [t for t in tasks if t]
+
+
+# ---------------------------------------------------------------------- tasks
+
+
+def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:
+    """Σ over items of ``T_lᵀ y`` per level grid.
+
+    items : ``(key, level, r0, r1, grid_id, n_blocks, y)`` with y (r1 - r0, C) float64
+    returns grid_id → (n_blocks, C) float64 block totals
+    """
+    totals: dict[str, np.ndarray] = {}
+    for key, level, r0, r1, gid, n_blocks, y in items:
+        ip, idx, dat = source.rows(key, level, r0, r1)
+        out = totals.get(gid)
+        if out is None:
+            out = totals[gid] = np.zeros((n_blocks, y.shape[1]))
+        rmatvec_into(ip, idx, dat, np.ascontiguousarray(y, np.float64), out)
+    return totals
+
+
+def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
+    """``T_l x_l`` for every item, x_l the pattern's block means on level l's grid.
+
+    items : ``(key, level, r0, r1)``; pattern (Hp, Wp, C) float64
+    returns ``[(key, r0, r1, values (r1 - r0, C) float64), ...]``
+    """
+    means: dict[str, np.ndarray] = {}
+    out = []
+    for key, level, r0, r1 in items:
+        grid = source.view(key).levels[level].grid
+        gid = grid_id(grid)
+        if gid not in means:
+            means[gid] = np.ascontiguousarray(grid.block_sums(pattern) / grid.block_areas()[:, None])
+        ip, idx, dat = source.rows(key, level, r0, r1)
+        out.append((key, r0, r1, matvec(ip, idx, dat, means[gid])))
+    return out
