@@ -19,6 +19,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 COMMAND_MODULES = [
     "reflectance6d.commands.demo",
+    "reflectance6d.commands.capture",
 ]
 
 

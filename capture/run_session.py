@@ -1,0 +1,210 @@
+"""What a run captures with: the rig at each position, its positioner and calibration.
+
+A :class:`RunSession` is built from a :class:`~capture.run_config.RunConfig` without
+touching hardware; :meth:`RunSession.connect` opens the positioner (a simulated one,
+a UR arm through :mod:`rig.drivers.ur`, or a G-code gantry through
+:mod:`rig.drivers.gantry`); :meth:`RunSession.prepare` moves to a position and returns
+the rig to capture with there.
+
+Rig kinds:
+
+- ``scene`` with a fixed camera, a camera array or a mirror array: one position whose
+  views are every camera (or mirror tile); all views observe each pattern at once.
+- ``scene`` with a gantry or robot camera: one position per station; the positioner
+  moves, and the simulated camera renders from the pose the positioner *measured*
+  (``world_from_base · base_from_tcp(reading) · tcp_from_cam``). With a ``ur`` or
+  ``gantry`` positioner this is hardware in the loop: real motion, simulated images.
+- ``transports``: transport ``.npz`` files replayed as a rig (layout ``stations``: one
+  position per file; ``array``: one position, one view per file).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from reflectance6d.errors import ConfigError
+
+from .run_config import RunConfig
+
+__all__ = ["RunSession", "PositionSpec", "PreparedPosition"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PositionSpec:
+    """index : field-store position; target : positioner target or None (fixed rig)."""
+
+    index: int
+    target: np.ndarray | None = None
+
+
+@dataclass
+class PreparedPosition:
+    rig: object
+    reading: np.ndarray | None
+    calibration: dict
+
+
+class RunSession:
+    """Rigs, positions and the positioner of one run (see the module docstring)."""
+
+    def __init__(self, cfg: RunConfig):
+        self.cfg = cfg
+        self.positioner = None
+        self.scene = None
+        self._transports = None
+        if cfg.rig.kind == "scene":
+            from rig.sim.scene import load_scene
+
+            overrides = dict(cfg.rig.overrides)
+            if "exposures_s" in cfg.hdr:
+                overrides["exposures_s"] = list(cfg.hdr["exposures_s"])
+            self.scene = load_scene(cfg.rig.scene_ref(), projector=cfg.rig.projector, camera=cfg.rig.camera,
+                                    overrides=overrides or None)
+            self.projector_shape = tuple(self.scene.projector.shape)
+            self.channels = int(self.scene.channels)
+            self.positions = self._scene_positions()
+        else:
+            from reflectance6d.transport_file import load_transport_npz
+
+            if cfg.hdr:
+                raise ConfigError("run.hdr applies to scene rigs; a transports rig has no sensor")
+            self._transports = [load_transport_npz(p) for p in cfg.rig.files]
+            t0 = self._transports[0]
+            self.projector_shape, self.channels = tuple(t0.projector_shape), int(t0.channels)
+            n = len(self._transports) if cfg.rig.layout == "stations" else 1
+            targets = self._explicit_stations(n)
+            self.positions = [PositionSpec(k, None if targets is None else targets[k]) for k in range(n)]
+            if cfg.positioner.kind == "simulated":
+                raise ConfigError("run.positioner.kind 'simulated' needs a scene rig with a gantry or robot camera")
+            if cfg.positioner.kind in ("ur", "gantry") and targets is None:
+                raise ConfigError(f"run.positioner.kind {cfg.positioner.kind!r} needs run.positions.stations")
+
+    # -- positions ------------------------------------------------------------------
+    def _explicit_stations(self, n: int) -> np.ndarray | None:
+        st = self.cfg.stations
+        if st is None or isinstance(st, str):
+            return None
+        if st.shape[0] != n:
+            raise ConfigError(f"run.positions lists {st.shape[0]} stations for {n} positions")
+        return st
+
+    def _scene_positions(self) -> list[PositionSpec]:
+        sc, cfg = self.scene, self.cfg
+        if sc.moving is None:
+            if cfg.positioner.kind not in ("none", "simulated"):
+                raise ConfigError(f"scene {sc.name!r} has no moving camera; run.positioner.kind "
+                                  f"{cfg.positioner.kind!r} has nothing to move")
+            if cfg.stations is not None and not isinstance(cfg.stations, str):
+                raise ConfigError(f"scene {sc.name!r} has no moving camera; remove run.positions")
+            return [PositionSpec(0)]
+        width = 3 if sc.moving.kind == "gantry" else 6
+        st = sc.moving.stations if (cfg.stations is None or isinstance(cfg.stations, str)) else cfg.stations
+        if st.shape[1] != width:
+            raise ConfigError(f"scene {sc.name!r} is a {sc.moving.kind}: stations need {width} numbers, got {st.shape[1]}")
+        if cfg.positioner.kind == "ur" and sc.moving.kind != "robot":
+            raise ConfigError(f"positioner 'ur' needs a robot scene; {sc.name!r} is a {sc.moving.kind}")
+        if cfg.positioner.kind == "gantry" and sc.moving.kind != "gantry":
+            raise ConfigError(f"positioner 'gantry' needs a gantry scene; {sc.name!r} is a {sc.moving.kind}")
+        if cfg.positioner.kind == "none":
+            raise ConfigError(f"scene {sc.name!r} has a moving camera: run.positioner.kind must not be 'none'")
+        return [PositionSpec(k, np.asarray(t, np.float64)) for k, t in enumerate(st)]
+
+    @property
+    def moving(self) -> bool:
+        return any(p.target is not None for p in self.positions)
+
+    def describe(self) -> dict:
+        """Plain data for the field's metadata."""
+        d = {"rig_kind": self.cfg.rig.kind, "positioner": self.cfg.positioner.kind, "positions": len(self.positions)}
+        if self.scene is not None:
+            d.update({"scene": self.scene.name, "scene_rig": self.scene.rig_kind, "effects": sorted(self.scene.effects)})
+        return d
+
+    # -- hardware -------------------------------------------------------------------
+    def connect(self) -> None:
+        """Open the positioner (no-op for fixed rigs)."""
+        if not self.moving or self.positioner is not None:
+            return
+        kind, opts = self.cfg.positioner.kind, dict(self.cfg.positioner.options)
+        if kind == "simulated":
+            from rig.sim.positioners import positioner_for
+
+            self.positioner = positioner_for(self.scene.moving, repeatability_m=self.cfg.positioner.repeatability_m,
+                                             rng=np.random.default_rng(self.scene.seed))
+        elif kind == "ur":
+            from rig.drivers.ur import URRobot, URSettings
+
+            self.positioner = URRobot(URSettings.from_dict(opts, where="run.positioner"))
+        elif kind == "gantry":
+            from rig.drivers.gantry import GantryGcode, GantrySettings
+
+            self.positioner = GantryGcode(GantrySettings.from_dict(opts, where="run.positioner"))
+        else:
+            raise ConfigError(f"positioner kind {kind!r} cannot move to stations")
+        log.info("positioner %s connected", kind)
+
+    def close(self) -> None:
+        p, self.positioner = self.positioner, None
+        if p is not None:
+            p.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- per position ---------------------------------------------------------------
+    def prepare(self, pos: PositionSpec) -> PreparedPosition:
+        """Move to the position (if any) and build the rig to capture with there."""
+        reading = None
+        if pos.target is not None:
+            self.connect()
+            reading = np.asarray(self.positioner.move_to(pos.target), np.float64)
+        if self._transports is not None:
+            from rig.sim.transport_rig import rig_from_transports
+
+            ts = self._transports if self.cfg.rig.layout == "array" else [self._transports[pos.index]]
+            rig = rig_from_transports(ts, name=f"transports[{pos.index}]")
+            cal: dict = {}
+        else:
+            rig, cal = self._scene_rig(pos, reading)
+        if reading is not None:
+            cal["positioner"] = {"kind": self.cfg.positioner.kind, "target": pos.target.tolist(),
+                                 "reading": reading.tolist(),
+                                 "base_from_tcp": np.asarray(self.positioner.base_from_tcp(reading)).tolist()}
+        return PreparedPosition(rig, reading, cal)
+
+    def _scene_rig(self, pos: PositionSpec, reading):
+        from rig.sim.build import build_rig
+        from rig.sim.cameras import ViewModel
+
+        sc = self.scene
+        cal: dict = {"projector": sc.projector}
+        if sc.moving is None:
+            rig = build_rig(sc, ideal=self.cfg.rig.ideal)
+            if sc.mirror_array is not None:
+                ma = sc.mirror_array
+                cal["mirror_array"] = {
+                    "camera": {"lensmodel": ma.camera.lensmodel, "intrinsics": ma.camera.intrinsics,
+                               "cam_from_world": ma.camera.cam_from_world, "imagersize": list(ma.camera.shape[::-1])},
+                    "rows": ma.rows, "cols": ma.cols, "points_in_world": ma.points,
+                    "normals_in_world": ma.normals, "reflectance": ma.reflectance,
+                }
+            else:
+                cal["cameras"] = list(sc.cameras)
+            return rig, cal
+        m = sc.moving
+        world_from_cam = m.world_from_base @ self.positioner.base_from_tcp(reading) @ m.tcp_from_cam
+        v = m.intrinsics_view
+        view = ViewModel(v.shape, v.lensmodel, v.intrinsics, np.linalg.inv(world_from_cam))
+        rig = build_rig(sc, view=view, ideal=self.cfg.rig.ideal, seed=sc.seed + pos.index)
+        cal["cameras"] = [view]
+        cal["world_from_base"] = m.world_from_base
+        cal["tcp_from_cam"] = m.tcp_from_cam
+        return rig, cal
