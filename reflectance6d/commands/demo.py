@@ -63,7 +63,8 @@ def run_demo(args) -> int:
     for k, (t, gt) in enumerate(zip(result.transports, truth)):
         primal = t.primal(np.ones(rig.projector_shape))
         dual = t.dual(np.ones(t.camera_shape), upsample="box")
-        err = np.abs(t.to_full().to_dense() - gt.to_full().to_dense()).max()
+        full, ref = t.to_full(), gt.to_full()
+        err = max(float(abs(full.channel(c).astype(np.float64) - ref.channel(c)).max()) for c in range(full.channels))
         rel = float(np.linalg.norm(dual - gt.dual(np.ones(t.camera_shape), upsample="box")) / max(np.linalg.norm(dual), 1e-300))
         tag = "" if len(result.transports) == 1 else f"_view{k:02d}"
         for name, img in ((f"primal{tag}", primal), (f"dual{tag}", dual)):

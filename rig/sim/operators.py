@@ -54,13 +54,13 @@ class FactoredOperator:
     """``left @ middle @ right`` per channel.
 
     left : SparseTransport (n_cam, k); middle : dense float64 (k, k) shared by the
-    channels or (C, k, k) one per channel, or None for identity;
-    right : SparseTransport (k, n_proj).
+    channels or (C, k, k) one per channel, a SparseTransport (k, k), or None for
+    identity; right : SparseTransport (k, n_proj).
     """
 
     left: SparseTransport
     right: SparseTransport
-    middle: np.ndarray | None = None
+    middle: np.ndarray | SparseTransport | None = None
 
     def __post_init__(self):
         if self.left.shape[1] != self.right.shape[0]:
@@ -76,9 +76,11 @@ class FactoredOperator:
     def channels(self):
         return max(self.left.channels, self.right.channels)
 
-    def _middle(self, k: int) -> np.ndarray | None:
+    def _middle(self, k: int):
         if self.middle is None:
             return None
+        if isinstance(self.middle, SparseTransport):
+            return self.middle.channel(min(k, self.middle.channels - 1))
         return self.middle if self.middle.ndim == 2 else self.middle[k]
 
     def apply(self, x):
@@ -93,7 +95,9 @@ class FactoredOperator:
         for k in range(C):
             L = self.left.channel(min(k, self.left.channels - 1)).astype(np.float64)
             R = self.right.channel(min(k, self.right.channels - 1)).astype(np.float64)
-            if self.middle is not None:
+            if isinstance(self.middle, SparseTransport):
+                M = (L @ (self._middle(k) @ R)).toarray()
+            elif self.middle is not None:
                 R = self._middle(k) @ R.toarray()
                 M = L @ R
             else:
