@@ -137,9 +137,14 @@ class GenICamCamera(DeviceCamera):
         self._nm = self._ia.remote_device.node_map
         bits, chans = PIXEL_FORMAT_BITS[settings.pixel_format]
         self._bits, self._chans = bits, chans
-        self._setup()
-        self._ia.start()
         self._frames = 0
+        try:
+            self._setup()
+            self._ia.start()
+        except BaseException:
+            self._ia.destroy()
+            self._h.reset()
+            raise
 
     # -- nodes --------------------------------------------------------------------------
     def _node(self, *names):

@@ -85,18 +85,20 @@ def test_config_refuses_an_hdr_bracket_for_a_camera_without_exposure(xvfb):
         open_rig(parse_rig_config(data, path=CONFIG))
 
 
-def test_latency_is_measured_by_flashing(xvfb):
-    lag = 0.06
+@pytest.mark.parametrize("lag", [0.05, 0.15])
+def test_latency_is_measured_by_flashing(xvfb, lag):
     with DisplayProjector(region=REGION) as proj:
         cam = LaggedCamera(ScreenGrabCamera(region=REGION), lag)
         try:
-            res = measure_latency(proj, cam, flashes=5, settle_s=0.3)
+            res = measure_latency(proj, cam, flashes=5, settle_s=0.4)
         finally:
             cam.close()
     assert len(res.samples_s) == 5
-    # each arrival is at or after the true lag, and within lag + a few grab periods + one
-    # display refresh (the confirm swap happens before show returns, not after)
-    assert all(lag - 0.005 <= s <= lag + 0.04 for s in res.samples_s), res.samples_s
+    # Arrival is timed from when show() returned. The frame is on the Xvfb screen from the
+    # first present, one refresh (~16.7 ms) before the confirming present lets show()
+    # return, so arrivals lie in [lag - 2 refreshes, lag + a few grab periods + jitter].
+    assert all(lag - 0.035 <= s <= lag + 0.04 for s in res.samples_s), res.samples_s
+    assert lag - 0.035 <= res.latency_s <= lag + 0.04
     assert res.high_level == pytest.approx(255.0) and res.low_level == pytest.approx(0.0)
 
 
