@@ -78,7 +78,7 @@ class AdaptiveSettings:
     threshold: float | None = None
     threshold_sigmas: float = 3.0
     subtract_stored: bool = True
-    max_candidates: int = 256
+    max_candidates: int = 1024
     max_pairs: int = 20_000_000
     coloring: str = "best"
 
@@ -259,29 +259,56 @@ class AdaptivePlan(Plan):
         v = np.concatenate([q[2] for q in self._requests])
         self._requests = []
         which, child = expand_children(b, self.grids[level], self.grids[level + 1])
-        crow = r[which]
-        # bounds on the candidate sets: stop the pixels with the most candidates
-        counts = np.bincount(crow, minlength=self.n_rows)
-        stop = counts > self.settings.max_candidates
-        total = int(counts[~stop].sum())
-        if total > self.settings.max_pairs:
-            cand = np.flatnonzero(~stop & (counts > 0))
-            order = cand[np.lexsort((cand, -counts[cand]))]
-            cum = total - np.cumsum(counts[order])
-            n_stop = int(np.searchsorted(-cum, -self.settings.max_pairs)) + 1
-            stop[order[:n_stop]] = True
-        if stop.any():
-            self.capped_pixels += int(stop.sum())
-            s = stop[r]
+        n_child = np.bincount(which, minlength=r.size)
+        keep = self._within_bounds(r, v.max(axis=1), n_child)
+        if not keep.all():
+            stop = ~keep
+            self.capped_pixels += int(np.unique(r[stop]).size)
             if self.hierarchical:
-                self._stored[level].append((r[s], b[s], v[s]))
+                self._stored[level].append((r[stop], b[stop], v[stop]))
             else:
-                self.culled_entries += int(s.sum())
-                self.culled_energy += v[s].sum(axis=0)
-            keep = ~stop[crow]
-            crow, child = crow[keep], child[keep]
+                self.culled_entries += int(stop.sum())
+                self.culled_energy += v[stop].sum(axis=0)
+            sel = keep[which]
+            which, child = which[sel], child[sel]
+        crow = r[which]
         order = np.lexsort((child, crow))
         self._start_level(level + 1, crow[order], child[order])
+
+    def _within_bounds(self, rows, strength, n_child) -> np.ndarray:
+        """(n,) bool: which requested blocks may be subdivided within the bounds.
+
+        Per camera pixel, blocks are admitted strongest first while the pixel's children
+        stay within ``max_candidates``; if all pixels together would still exceed
+        ``max_pairs``, the per-pixel bound is lowered (the same for every pixel) until
+        they fit. The others stop here.
+        """
+        order = np.lexsort((-strength, rows))
+        r, c = rows[order], n_child[order]
+        starts = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
+        seg = np.repeat(starts, np.diff(np.r_[starts, r.size]))
+        csum = np.cumsum(c)
+        within = csum - np.r_[0, csum][seg]  # children so far in this pixel, inclusive
+
+        def admitted(cap: int) -> np.ndarray:
+            ok = within <= cap
+            ok[starts] = c[starts] <= cap  # the strongest block alone must fit too
+            return ok
+
+        cap = int(self.settings.max_candidates)
+        ok = admitted(cap)
+        if int(c[ok].sum()) > self.settings.max_pairs:
+            lo, hi = 0, cap  # largest cap whose total fits
+            while lo < hi:
+                mid = (lo + hi + 1) // 2
+                if int(c[admitted(mid)].sum()) <= self.settings.max_pairs:
+                    lo = mid
+                else:
+                    hi = mid - 1
+            ok = admitted(lo)
+        keep = np.empty_like(ok)
+        keep[order] = ok
+        return keep
 
     # -- result ---------------------------------------------------------------------
     def result(self) -> list[Transport]:
