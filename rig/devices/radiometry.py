@@ -167,8 +167,8 @@ def calibrate_response(
     exposures_s: Sequence[float],
     *,
     method: str = "debevec",
-    samples: int = 200,
-    smoothness: float = 10.0,
+    samples: int = 500,
+    smoothness: float = 30.0,
     max_iter: int = 30,
     random: bool = False,
 ) -> ResponseCurve:
@@ -176,6 +176,8 @@ def calibrate_response(
 
     frames : K raw frames (H, W, C) of 8-bit codes (uint8 or integral floats), C = 1 or 3
     exposures_s : K exposure times in seconds (distinct; a ratio of 2 apart works well)
+    samples, smoothness : Debevec's pixel samples and lambda (500 and 30 hold the curve
+        within a few per cent at 0.5 DN read noise, see tests/devices)
     method : "debevec" (``samples`` pixels, ``smoothness`` = Debevec's lambda) or
         "robertson" (every pixel, ``max_iter`` iterations)
     Returns a 256-level :class:`ResponseCurve` with the input's channel count.
