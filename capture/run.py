@@ -41,7 +41,7 @@ from reflectance6d.transport import Transport
 from .journal import Journal, PositionJournal, pattern_digest
 from .plan import Method, check_frames, get_method
 from .run_config import RunConfig
-from .run_session import PositionSpec, RunSession
+from .run_session import PositionerMovedError, PositionSpec, RunSession
 
 __all__ = ["FieldSink", "RunReport", "PositionReport", "run_capture", "resolve_settings", "RESUME_TOLERANCE"]
 
@@ -236,6 +236,11 @@ def _capture_position(session: RunSession, pos: PositionSpec, number: int, metho
         "acquire_s": acquire_s, "compute_s": plan.compute_s, "replayed_frames": replayed,
         "run": cfg.name, "run_digest": digest, "reading": reading,
     }
+    try:
+        session.confirm(pos, prepared)
+    except PositionerMovedError:
+        pj.discard()  # frames taken while the positioner moved are not trusted
+        raise
     sink.write_position(pos.index, transports, calibration=prepared.calibration, capture=meta)
     pj.discard()  # only after the commit
     elapsed = time.perf_counter() - t_start
@@ -279,6 +284,7 @@ def run_capture(
                 log.info("position %d is committed; removing its stale journal", p)
                 journal.position(p).discard()
         todo = [p for p in session.positions if p.index not in committed]
+        session.check_targets()
         report.skipped = sorted(committed & {p.index for p in session.positions})
         log.info("run %s (%s): %d positions, %d committed, %d to capture; journal %s",
                  cfg.name, digest, len(session.positions), len(report.skipped), len(todo), journal.directory)

@@ -25,13 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reflectance6d.errors import ConfigError
+from reflectance6d.errors import ConfigError, DeviceError
 
 from .run_config import RunConfig
 
-__all__ = ["RunSession", "PositionSpec", "PreparedPosition"]
+__all__ = ["RunSession", "PositionSpec", "PreparedPosition", "PositionerMovedError"]
 
 log = logging.getLogger(__name__)
+
+
+class PositionerMovedError(DeviceError):
+    """The positioner reads elsewhere after a position's capture than before it."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +162,47 @@ class RunSession:
 
     def __exit__(self, *exc):
         self.close()
+
+    def check_targets(self) -> None:
+        """Check every station against the positioner's workspace before anything moves.
+
+        A run with one unreachable station fails here, naming it, instead of after
+        hours of capture at the stations before it.
+        """
+        from reflectance6d.errors import SafetyError
+        from rig.workspace import Workspace
+
+        kind, opts = self.cfg.positioner.kind, self.cfg.positioner.options
+        if not self.moving:
+            return
+        if kind in ("ur", "gantry"):
+            ws = Workspace.from_dict(opts["workspace"], where="run.positioner.workspace")
+            axes = np.eye(3)
+        else:
+            m = self.scene.moving
+            ws = Workspace(m.workspace_min, m.workspace_max)
+            axes = m.axes if m.kind == "gantry" else np.eye(3)
+        for p in self.positions:
+            try:
+                if p.target.size == 6:
+                    ws.check_pose(p.target, what=f"station {p.index}")
+                else:
+                    ws.check_position(axes @ p.target, what=f"station {p.index}")
+            except SafetyError as exc:
+                raise SafetyError(f"{exc}; no station of the run was visited") from exc
+
+    def confirm(self, pos: PositionSpec, prepared: "PreparedPosition") -> None:
+        """Before a position is committed: the positioner still reads where the frames
+        were taken (and, for real drivers, is connected and not stopped)."""
+        if pos.target is None:
+            return
+        from .run import _reading_matches
+
+        now = np.asarray(self.positioner.reading(), np.float64)
+        if not _reading_matches(now, prepared.reading):
+            raise PositionerMovedError(f"position {pos.index}: the positioner moved during the capture (read "
+                                       f"{prepared.reading.tolist()} before, {now.tolist()} after); not committed, "
+                                       "its frames are discarded")
 
     # -- per position ---------------------------------------------------------------
     def prepare(self, pos: PositionSpec) -> PreparedPosition:

@@ -535,7 +535,8 @@ class URRobot(Positioner):
                 return DeviceConnectionError(f"{reason}; the controller is gone ({probe_exc}); robot halted")
             except DeviceTimeoutError as probe_exc:
                 return DeviceTimeoutError(f"{reason}; the controller no longer answers ({probe_exc}); robot halted")
-            return DeviceTimeoutError(f"{reason}; robot halted")
+            return DeviceTimeoutError(f"{reason}; the controller still accepts connections, so its RTDE stream "
+                                      "stalled or its control script hung; robot halted")
         return type(exc)(f"{reason}; robot halted")
 
     def close(self) -> None:

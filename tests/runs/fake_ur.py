@@ -27,6 +27,7 @@ Fault injection (``--fault KIND --after-moves N``): when the (N+1)-th moveL arri
 ``--fault no_program``: uploaded scripts never start (ur-rtde's constructor waits
 forever for the program, although every port answers).
 ``--mute`` accepts connections on every port and never answers (a hung controller).
+A line ``drop`` on stdin closes every socket and ends the process at that moment.
 The process stops by itself after ``--max-seconds`` or when its stdin closes.
 Only 127.0.0.1 is ever bound.
 """
@@ -502,7 +503,9 @@ def main(argv=None):
 
     def watch_stdin():
         try:
-            sys.stdin.read()
+            for line in sys.stdin:  # "drop": the controller goes away now
+                if line.strip() == "drop":
+                    ctl.die("dropped on request")
         finally:
             os._exit(0)
 

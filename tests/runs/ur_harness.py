@@ -40,6 +40,7 @@ class FakeUR:
 
     ur.events() : the JSON events the controller logged (commands received, ...)
     ur.moves() : the moveL/moveJ commands received, in order
+    ur.drop() : the controller vanishes at once (a dropped connection)
     ur.stop() : end the controller now (closes its stdin; killed if it lingers)
     """
 
@@ -100,6 +101,12 @@ class FakeUR:
             fcntl.flock(self._lock_file, fcntl.LOCK_UN)
             self._lock_file.close()
             self._lock_file = None
+
+    def drop(self, timeout_s: float = 5.0) -> None:
+        """Make the controller vanish now (every socket closed, process gone)."""
+        self.proc.stdin.write("drop\n")
+        self.proc.stdin.flush()
+        self.proc.wait(timeout=timeout_s)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
