@@ -75,7 +75,7 @@ class SolverSpec:
     max_support: int | None = None
     max_initial: int = 50
     stop_norm: float = 0.0
-    rtol: float = 1e-9
+    rtol: float = 1e-6
     drop_tol: float = 1e-2
     nonnegative: bool = False
     batch_rows: int = 128

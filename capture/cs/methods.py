@@ -19,7 +19,7 @@ settings and in every transport's ``meta["bernoulli"]``.
 Noise: when ``threshold`` is None, :func:`capture.plan.capture` fills it in as
 ``threshold_sigmas · σ`` of the rig's measured noise. The multiline images are
 binarised against it, and a row stops growing its support once its residual is
-at the noise level of a ± difference, ``sqrt(2 m) · σ``.
+at the noise level of ``m`` ± differences (see ``CSRompPlan._stop_norm``).
 """
 
 from __future__ import annotations
@@ -270,7 +270,16 @@ class CSRompPlan(_CSPlan):
         )
 
     def _stop_norm(self) -> float:
-        return math.sqrt(2.0 * self.settings.patterns) * self._sigma()
+        """Residual norm of pure noise: ``σ_d · sqrt(m + k · sqrt(2 m))``.
+
+        A ± difference has noise ``σ_d = sqrt(2) σ``; the squared norm of ``m`` such
+        values is ``σ_d² χ²_m`` (mean ``m``, standard deviation ``sqrt(2 m)``), so a
+        residual below this bound (``k = threshold_sigmas``) is indistinguishable
+        from noise and the row stops growing (the discrepancy principle).
+        """
+        m = float(self.settings.patterns)
+        k = float(self.settings.threshold_sigmas)
+        return math.sqrt(2.0) * self._sigma() * math.sqrt(m + k * math.sqrt(2.0 * m))
 
 
 class CSPrecomputedPlan(CSRompPlan):

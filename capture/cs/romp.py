@@ -317,10 +317,11 @@ def _finish(state: _Support, nonnegative: bool, rounds: int) -> np.ndarray:
         keep_idx = np.take_along_axis(keep_idx, order, axis=1)
         sub = _Support(state.y[rows], state.sensing, state.k, state.drop_tol)
         sub.add(keep_idx)
-        state.Q[rows] = sub.Q
-        state.R[rows] = sub.R
-        state.X[rows] = sub.X
-        state.idx[rows] = sub.idx
+        k = state.k
+        state.Q[rows, :k] = sub.Q
+        state.R[rows, :k, :k] = sub.R
+        state.X[rows, :k] = sub.X
+        state.idx[rows, :k] = sub.idx
         state.r[rows] = sub.r
         z = state.coefficients()
     return np.maximum(z, 0.0)
@@ -376,7 +377,7 @@ def romp_batch(
     iterations: int = 5,
     max_support: int | None = None,
     stop_norm: float | np.ndarray | None = None,
-    rtol: float = 1e-9,
+    rtol: float = 1e-6,
     drop_tol: float = 1e-2,
     nonnegative: bool = False,
     nonnegative_rounds: int = 3,
@@ -386,7 +387,9 @@ def romp_batch(
     y : (B, m) or (B, m, C) measurements ``Φ t`` of each row
     b : correlations identified per iteration; iterations : ``it``
     max_support : cap on the non-zeros of a row (default ``b · iterations``)
-    stop_norm : a row stops growing once ``‖r‖ ≤ max(stop_norm, rtol ‖y‖)`` (scalar or (B,))
+    stop_norm : a row stops growing once ``‖r‖ ≤ max(stop_norm, rtol ‖y‖)`` (scalar or (B,));
+        the default rtol, 1e-6, sits above the rounding of float32 measurements, so
+        exact data do not fill the support with columns that fit rounding noise
     drop_tol : relative orthogonal remainder below which a new column counts as collinear
     nonnegative : select only positively correlated columns, then drop coefficients
         ≤ 0 in every channel and re-solve (``nonnegative_rounds`` times), then clip at 0
@@ -416,7 +419,7 @@ def precomputed_batch(
     cycles: int = 1,
     max_support: int | None = None,
     stop_norm: float | np.ndarray | None = None,
-    rtol: float = 1e-9,
+    rtol: float = 1e-6,
     drop_tol: float = 1e-2,
     nonnegative: bool = False,
     nonnegative_rounds: int = 3,
