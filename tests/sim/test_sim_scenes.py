@@ -147,3 +147,25 @@ def test_unnamed_effects_never_run(monkeypatch):
     monkeypatch.setattr(direct, "operator", forbid("direct"))
     with pytest.raises(AssertionError, match="effect direct ran"):
         build_rig(load_scene("cylinder", **SMALL))
+
+
+def test_lens_distortion_is_modelled_with_mrcal():
+    """A camera with OpenCV distortion (projected by mrcal) sees the scene differently,
+    and its transport still matches its images."""
+    base = load_scene("gantry", **SMALL)
+    cam = dict(base.raw["gantry"]["camera"], distortion=[-0.3, 0.1, 0.002, -0.001, 0.0])
+    distorted = load_scene("gantry", overrides={"gantry": dict(base.raw["gantry"], camera=cam)}, **SMALL)
+    assert distorted.moving.intrinsics_view.lensmodel == "LENSMODEL_OPENCV8"
+    a = build_rig(base, position=4)
+    b = build_rig(distorted, position=4)
+    p = np.ones(a.projector_shape)
+    assert np.abs(a.acquire(p)[0] - b.acquire(p)[0]).max() > 0.05
+    rng = np.random.default_rng(5)
+    q = rng.random(b.projector_shape)
+    np.testing.assert_allclose(b.acquire(q)[0], b.ground_truth()[0].primal(q), rtol=1e-5, atol=1e-9)
+    # mrcal's projection inverts its unprojection for the distorted model
+    view = distorted.moving.view_at(distorted.moving.stations[4])
+    dirs, origin = view.rays_in_world()
+    q_back, front = view.project_world(origin + 0.5 * dirs)
+    assert front.all()
+    np.testing.assert_allclose(q_back, view.pixel_grid(), atol=1e-6)
