@@ -26,7 +26,8 @@ The wrappers are plain :class:`rig.interfaces.Projector` / :class:`Camera` objec
 
 The camera noise used by the comparison is measured on the fly from repeated
 captures of one pattern (the black frames every DeviceRig takes first): the robust
-std of the difference of two such frames, in DN.
+std of the difference of two such frames, in DN; until then, the robust spread of
+the difference being judged stands in for it.
 """
 
 from __future__ import annotations
@@ -251,30 +252,43 @@ class SyncedCamera(Camera):
                     f"within {st.settings.stale_timeout_s} s (early or repeated frames); check its timestamps/buffering"
                 )
 
-    def _threshold(self, exposure: float) -> float:
+    def _unchanged(self, frame: np.ndarray, ref: np.ndarray, exposure: float) -> bool:
+        """True when ``frame`` equals ``ref`` within the noise.
+
+        The noise is the frame-difference std measured on two captures of one pattern,
+        or, until such a pair has been seen, the robust spread (MAD) of this very
+        difference (a changed pattern alters few pixels or shifts many alike, neither
+        of which moves the MAD much).
+        """
         s = self.state.settings
-        return max(s.min_change_dn, s.noise_sigmas * self._noise.get(exposure, 0.0))
+        sigma = self._noise.get(exposure)
+        if sigma is None:
+            d = (np.asarray(frame, np.float64) - ref).ravel()
+            sigma = float(1.4826 * np.median(np.abs(d - np.median(d))))
+        thr = max(s.min_change_dn, s.noise_sigmas * sigma)
+        return not frames_differ(frame, ref, threshold_dn=thr, min_pixels=s.min_changed_pixels)
 
     def capture(self) -> np.ndarray:
         st = self.state
         s = st.settings
-        deadline = st.ready_s + s.stale_timeout_s
+        deadline = max(st.ready_s, time.monotonic()) + s.stale_timeout_s
         f = self._fresh(deadline)
         gen = st.generation
         exp = float(self.camera.exposure_s)
         refs = self._refs.setdefault(exp, [])
         if refs and refs[-1][0] == gen and exp not in self._noise:
             # two frames of one pattern: measure the frame-difference noise once
+            # (bit-identical frames are one frame delivered twice, not a noise sample)
             d = (np.asarray(f, np.float64) - refs[-1][1]).ravel()
             d = d[np.isfinite(d)]
-            self._noise[exp] = float(1.4826 * np.median(np.abs(d - np.median(d)))) if d.size else 0.0
+            if d.size and np.any(d != 0):
+                self._noise[exp] = float(1.4826 * np.median(np.abs(d - np.median(d))))
         older = [r for g, r in refs if g < gen]
         if s.stale_check and self._settled != gen and older:
             rejected = 0
-            thr = self._threshold(exp)
 
             def stale(frame):
-                return any(not frames_differ(frame, r, threshold_dn=thr, min_pixels=s.min_changed_pixels) for r in older)
+                return any(self._unchanged(frame, r, exp) for r in older)
 
             while stale(f):
                 if time.monotonic() >= deadline:
