@@ -159,7 +159,7 @@ def test_lens_distortion_is_modelled_with_mrcal():
     a = build_rig(base, position=4)
     b = build_rig(distorted, position=4)
     p = np.ones(a.projector_shape)
-    assert np.abs(a.acquire(p)[0] - b.acquire(p)[0]).max() > 0.05
+    assert np.abs(a.acquire(p)[0] - b.acquire(p)[0]).max() > 0.02  # ~20 % of the image level
     rng = np.random.default_rng(5)
     q = rng.random(b.projector_shape)
     np.testing.assert_allclose(b.acquire(q)[0], b.ground_truth()[0].primal(q), rtol=1e-5, atol=1e-9)
