@@ -20,6 +20,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 COMMAND_MODULES = [
     "reflectance6d.commands.demo",
     "reflectance6d.commands.capture",
+    "rig.devices.cli",
 ]
 
 

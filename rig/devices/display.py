@@ -35,6 +35,9 @@ from ..interfaces import Projector, validate_pattern
 
 __all__ = ["DisplaySettings", "DisplayProjector", "pattern_to_codes", "list_displays"]
 
+#: SDL video drivers that draw into memory, not onto a screen
+_NO_SCREEN_DRIVERS = {"dummy", "offscreen", "evdev"}
+
 #: SDL_WINDOWPOS_UNDEFINED_DISPLAY(i) = this | i: "anywhere on display i"
 _SDL_WINDOWPOS_UNDEFINED_MASK = 0x1FFF0000
 
@@ -162,6 +165,13 @@ class DisplayProjector(Projector):
         except pygame.error as exc:
             raise DeviceError(f"SDL could not open the display (DISPLAY={os.environ.get('DISPLAY')!r}): {exc}") from exc
         self._closed = False
+        driver = pygame.display.get_driver()
+        if driver in _NO_SCREEN_DRIVERS:
+            pygame.display.quit()
+            raise DeviceError(
+                f"SDL fell back to its {driver!r} video driver, which shows nothing: no display reachable "
+                f"(DISPLAY={os.environ.get('DISPLAY')!r}, WAYLAND_DISPLAY={os.environ.get('WAYLAND_DISPLAY')!r})"
+            )
         sizes = pygame.display.get_desktop_sizes()
         if settings.display >= len(sizes):
             pygame.display.quit()
