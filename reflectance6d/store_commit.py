@@ -51,7 +51,7 @@ def digest(array: np.ndarray) -> str:
     if a.dtype.byteorder == ">":
         a = a.astype(a.dtype.newbyteorder("<"))
     h = hashlib.blake2b(digest_size=16)
-    h.update(memoryview(a).cast("B"))
+    h.update(a.reshape(-1).view(np.uint8).data if a.size else b"")
     return "blake2b-128:" + h.hexdigest()
 
 
