@@ -12,7 +12,8 @@ that the driver opens with pyserial. A thread answers on the master side:
 
 Faults: ``alarm_on_move=N`` (a hard limit ``ALARM:1`` half-way through move N, 1-based),
 ``stall_on_move=N`` (move N never finishes: the state stays ``Run``), ``start_in_alarm``,
-``silent`` (never answers anything). Every received line is kept in ``g.lines``.
+``silent`` (never answers anything). Every received line is kept in ``g.lines``, the
+feed-hold / resume / reset bytes in ``g.realtime``.
 The thread stops when the context exits or after ``max_seconds``.
 """
 
@@ -42,6 +43,7 @@ class FakeGrbl:
         self.wco = [float(v) for v in wco_mm]
         self.state = "Alarm" if start_in_alarm else "Idle"
         self.lines: list[str] = []
+        self.realtime: list[bytes] = []  # feed hold, resume, soft reset bytes received
         self.moves = 0
         self.feed = 0.0
         self._motion = None  # (start, end, t0, duration, stall, alarm_at)
@@ -103,12 +105,15 @@ class FakeGrbl:
                 if ch == b"?":
                     self._send(self._report())
                 elif ch == b"!":
+                    self.realtime.append(ch)
                     self._held = True
                     if self._motion:
                         self.state = "Hold:0"
                 elif ch == b"~":
+                    self.realtime.append(ch)
                     self._held = False
                 elif ch == b"\x18":
+                    self.realtime.append(ch)
                     if self._motion is not None:
                         self._motion = None
                         self.state = "Alarm"
