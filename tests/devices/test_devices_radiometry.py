@@ -7,7 +7,7 @@ Stated tolerances (measured margins are in docs/real-devices.md):
 - HDR merge after linearisation: every pixel of a 3-decade scene (irradiance > 0.1)
   within 4 % of the true irradiance (one common scale); without it, > 10 % median error
 - projector gamma 2.2 recovered within 0.03; after inversion, acquire(v)/acquire(1) = v
-  within 0.003 for v in [0.05, 1]
+  within 0.0045 for v in [0.05, 1] (the 8-bit drive quantisation bound)
 """
 
 from __future__ import annotations
@@ -139,9 +139,10 @@ def test_projector_gamma_is_measured_and_inverted():
     lin_rig = DeviceRig(LinearizedProjector(proj, pr), rig.cameras, exposures_s=(1.0,), black_frames=2,
                         output_scale=rig.output_scale)
     white = lin_rig.acquire(np.ones(proj.shape))[0]
-    for v in (0.05, 0.1, 0.25, 0.5, 0.75, 1.0):
+    # residual = 8-bit drive quantisation: half a step times the slope γ·d^(γ−1) ≤ 2.2/510
+    for v in np.linspace(0.05, 1.0, 20):
         got = float(np.median(lin_rig.acquire(np.full(proj.shape, v))[0] / white))
-        assert got == pytest.approx(v, abs=0.003), v
+        assert got == pytest.approx(v, abs=0.0045), v
     raw = float(np.median(rig.acquire(np.full(proj.shape, 0.5))[0] / white))
     assert abs(raw - 0.5) > 0.2  # uncorrected: 0.5**2.2 ≈ 0.22
 
