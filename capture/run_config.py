@@ -60,7 +60,7 @@ from .journal import JournalSettings
 
 __all__ = [
     "RunConfig", "RigConfig", "PositionerConfig", "MethodConfig", "OutputConfig", "RelightConfig",
-    "load_run_config", "parse_run_config",
+    "load_run_config", "load_run_configs", "parse_run_config",
 ]
 
 
@@ -152,13 +152,16 @@ class OutputConfig:
 @dataclass(frozen=True)
 class RelightConfig:
     """kind : area-light; positions : list of position indices or None (= all);
-    weights : one per position (None = equal); output : image path (.png/.exr)."""
+    views : view indices lit at each of those positions, or None (= all; e.g. a block
+    of mirrors of a mirror array); weights : one per position (None = equal);
+    output : image path (.png also writes .exr; .exr alone)."""
 
     kind: str
     output: Path
     positions: tuple[int, ...] | None = None
     weights: tuple[float, ...] | None = None
     upsample: str = "bicubic"
+    views: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -216,8 +219,8 @@ def _parse_stations(sec: _Section):
             if not (isinstance(v, list) and len(v) == 3 and isinstance(v[2], int) and v[2] >= 1):
                 raise ConfigError(f"{g.path}.{a}={v!r} must be [start, stop, count] (count a positive integer)")
             axes.append(np.linspace(float(v[0]), float(v[1]), int(v[2])))
-        # x fastest within a row of z, then y: a boustrophedon-free raster, x → z → y
-        pts = [[x, y, z] for y in axes[1] for z in axes[2] for x in axes[0]]
+        # the order of the scenes' station grids: x outermost, z innermost
+        pts = [[x, y, z] for x in axes[0] for y in axes[1] for z in axes[2]]
         return np.asarray(pts, np.float64)
     st = sec.get("stations", "scene")
     if st == "scene":
@@ -338,7 +341,8 @@ def parse_run_config(data: Any, *, base_dir: Path = Path("."), source: Path | No
     if not isinstance(rl, list):
         raise ConfigError(f"run.relight must be a list, got {rl!r}")
     for k, item in enumerate(rl):
-        s = _Section(item, f"run.relight[{k}]", ("kind", "positions", "weights", "output", "upsample"), ("kind", "output"))
+        s = _Section(item, f"run.relight[{k}]", ("kind", "positions", "views", "weights", "output", "upsample"),
+                     ("kind", "output"))
         s.choice("kind", ("area-light",), "area-light")
         pos = s.get("positions", "all")
         if pos == "all":
@@ -348,19 +352,69 @@ def parse_run_config(data: Any, *, base_dir: Path = Path("."), source: Path | No
         w = s.get("weights")
         if w is not None:
             w = tuple(_number_list(w, f"{s.path}.weights"))
+        views = s.get("views", "all")
+        if views == "all":
+            views = None
+        elif not (isinstance(views, list) and views and all(isinstance(v, int) and v >= 0 for v in views)):
+            raise ConfigError(f"{s.path}.views={views!r} must be 'all' or a list of view indices")
         relights.append(RelightConfig("area-light", Path(s.get("output")), tuple(pos) if pos else None, w,
-                                      s.choice("upsample", ("bicubic", "box"), "bicubic")))
+                                      s.choice("upsample", ("bicubic", "box"), "bicubic"),
+                                      tuple(views) if views else None))
 
     return RunConfig(name, rig, positioner, stations, method, hdr, output, journal, tuple(relights), source)
 
 
-def load_run_config(path: str | os.PathLike) -> RunConfig:
-    """Read and validate a run YAML file (``yaml.safe_load``)."""
+def _read_yaml(path: str | os.PathLike) -> tuple[Path, Any]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"run configuration {str(p)!r} does not exist")
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        return p, yaml.safe_load(p.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ConfigError(f"run configuration {str(p)!r} is not valid YAML: {exc}") from exc
+
+
+def load_run_config(path: str | os.PathLike) -> RunConfig:
+    """Read and validate a single-run YAML file (``yaml.safe_load``)."""
+    p, data = _read_yaml(path)
+    if isinstance(data, dict) and "runs" in data:
+        raise ConfigError(f"{str(p)!r} holds several runs; use load_run_configs")
     return parse_run_config(data, base_dir=p.resolve().parent, source=p)
+
+
+def load_run_configs(path: str | os.PathLike) -> list[RunConfig]:
+    """Read a run file holding one run, or several::
+
+        defaults: {method: {...}, journal: {...}}   # optional, merged into every run
+        runs:
+          - {name: gantry, rig: {...}, output: {...}, ...}
+          - {name: mirror-array, ...}
+
+    A run's own keys replace the defaults' (top-level keys, not merged deeper).
+    Names and output fields must be unique.
+    """
+    p, data = _read_yaml(path)
+    base = p.resolve().parent
+    if not (isinstance(data, dict) and "runs" in data):
+        return [parse_run_config(data, base_dir=base, source=p)]
+    top = _Section(data, "file", ("defaults", "runs"), ("runs",))
+    defaults = top.get("defaults", {}) or {}
+    if not isinstance(defaults, dict):
+        raise ConfigError(f"defaults must be a mapping, got {defaults!r}")
+    runs = top.get("runs")
+    if not isinstance(runs, list) or not runs:
+        raise ConfigError("runs must be a non-empty list of run mappings")
+    out = []
+    for k, item in enumerate(runs):
+        if not isinstance(item, dict):
+            raise ConfigError(f"runs[{k}] must be a mapping, got {item!r}")
+        merged = {**defaults, **item}
+        try:
+            out.append(parse_run_config(merged, base_dir=base, source=p))
+        except ConfigError as exc:
+            raise ConfigError(f"runs[{k}] ({item.get('name', '?')}): {exc}") from exc
+    names = [c.name for c in out]
+    fields = [str(c.output.field) for c in out]
+    if len(set(names)) != len(names) or len(set(fields)) != len(fields):
+        raise ConfigError(f"runs need distinct names and output fields; got names {names}, fields {fields}")
+    return out

@@ -5,7 +5,9 @@ not yet committed to the field store, journaling each frame before the planner s
 it (:mod:`capture.journal`), shows a progress line (positions, frames, ETA) and logs
 to ``output.log``. A plain re-run of the same file resumes an interrupted run;
 ``--resume`` does the same but fails when there is nothing to resume. Once every
-position is committed, the ``relight`` entries are rendered (area lights).
+position is committed, the ``relight`` entries are rendered (area lights). A file
+with a ``runs:`` list runs each of them in order (see
+:func:`capture.run_config.load_run_configs`).
 
 Exit codes: 0 done; 2 a configuration, device, safety or journal error (the message
 says why; the journal is intact and a re-run resumes); 130 interrupted.
@@ -91,7 +93,15 @@ def relight_run(cfg, *, progress: bool = True) -> list[Path]:
         weights = r.weights or (1.0,) * len(positions)
         if len(weights) != len(positions):
             raise ConfigError(f"run.relight[{k}]: {len(weights)} weights for {len(positions)} positions")
-        lights = {key: float(w) for p, w in zip(positions, weights) for key in store.keys([p])}
+        lights = {}
+        for p, w in zip(positions, weights):
+            views = store.views(p)
+            chosen = views if r.views is None else list(r.views)
+            bad = sorted(set(chosen) - set(views))
+            if bad:
+                raise ConfigError(f"run.relight[{k}] names views {bad}; position {p} has views {views}")
+            for v in chosen:
+                lights[(p, v)] = float(w)
         image = area_light(store, lights, upsample=r.upsample, progress=progress)
         out = Path(r.output)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -105,16 +115,14 @@ def relight_run(cfg, *, progress: bool = True) -> list[Path]:
     return written
 
 
-def run_command(args: argparse.Namespace) -> int:
+def _run_one(cfg, args, resume: bool) -> None:
     from capture.run import run_capture
-    from capture.run_config import load_run_config
 
-    cfg = load_run_config(args.run)
     handler = _setup_logging(cfg.output.log)
     try:
-        log.info("reflectance6d capture %s%s", args.run, " --resume" if args.resume else "")
+        log.info("reflectance6d capture %s (run %s)%s", args.run, cfg.name, " --resume" if args.resume else "")
         try:
-            report = run_capture(cfg, open_field_sink(cfg), resume=args.resume, progress=not args.quiet)
+            report = run_capture(cfg, open_field_sink(cfg), resume=resume, progress=not args.quiet)
         except Exception as exc:
             log.error("capture stopped: %s: %s", type(exc).__name__, exc)
             raise
@@ -128,8 +136,24 @@ def run_command(args: argparse.Namespace) -> int:
         if report.complete and cfg.relight and not args.no_relight:
             for p in relight_run(cfg, progress=not args.quiet):
                 print(f"  wrote {p}")
-        return 0
     finally:
         for name in ("capture", "rig", "reflectance6d"):
             logging.getLogger(name).removeHandler(handler)
         handler.close()
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from capture.run_config import load_run_configs
+    from reflectance6d.errors import ConfigError
+
+    configs = load_run_configs(args.run)
+    if args.resume and len(configs) > 1:
+        if not any(c.output.field.exists() or c.output.journal.exists() for c in configs):
+            raise ConfigError(f"--resume: nothing to resume in {str(args.run)!r}: none of its {len(configs)} runs "
+                              "has a field or a journal yet")
+        resume = False  # the runs not started yet simply start
+    else:
+        resume = args.resume
+    for cfg in configs:
+        _run_one(cfg, args, resume)
+    return 0

@@ -56,7 +56,8 @@ def test_bad_configurations_name_the_offending_field(changes, message):
 def test_grid_positions_and_defaults():
     cfg = parse_run_config(_with(positions={"grid": {"x": [0.0, 0.2, 3], "y": [0.0, 0.0, 1], "z": [0.0, 0.1, 2]}}))
     assert cfg.stations.shape == (6, 3)
-    np.testing.assert_allclose(cfg.stations[:3, 0], [0.0, 0.1, 0.2])
+    np.testing.assert_allclose(cfg.stations[::2, 0], [0.0, 0.1, 0.2])  # x outermost, z innermost (as scenes)
+    np.testing.assert_allclose(cfg.stations[:2, 2], [0.0, 0.1])
     assert cfg.output.journal.name == "f.r6d.journal" and cfg.output.log.name == "f.r6d.log"
     assert cfg.positioner.kind == "simulated"
 
@@ -72,3 +73,25 @@ def test_digest_covers_what_decides_the_frames_only():
     a = parse_run_config(_with(positioner={"kind": "gantry", "port": "/dev/ttyUSB0", "workspace": ws})).digest()
     b = parse_run_config(_with(positioner={"kind": "gantry", "port": "/dev/ttyUSB1", "workspace": ws})).digest()
     assert a == b != d0  # the port may change between a run and its resume; the positioner kind may not
+
+
+def test_multi_run_files_and_the_demo(tmp_path):
+    from capture.run_config import load_run_configs
+    from capture.run_session import RunSession
+    from conftest import HERE
+
+    demo = load_run_configs(HERE.parents[1] / "datasets" / "runs" / "demo.yaml")
+    assert [c.name for c in demo] == ["gantry", "mirror-array"]
+    assert all(c.method.name == "adaptive-hierarchical" for c in demo)  # from the defaults
+    sessions = [RunSession(c) for c in demo]
+    assert len(sessions[0].positions) == 9 and sessions[0].moving  # the gantry's 3 × 3 stations
+    assert len(sessions[1].positions) == 1 and not sessions[1].moving  # 16 mirror views at one position
+    assert demo[1].relight[1].views == (0, 1, 4, 5)
+    text = "runs:\n  - {name: a, rig: {kind: scene, scene: gantry}, method: {name: brute-force}, output: {field: f}}\n" \
+           "  - {name: a, rig: {kind: scene, scene: gantry}, method: {name: brute-force}, output: {field: g}}\n"
+    (tmp_path / "two.yaml").write_text(text)
+    with pytest.raises(ConfigError, match="distinct names"):
+        load_run_configs(tmp_path / "two.yaml")
+    (tmp_path / "bad.yaml").write_text("runs:\n  - {name: b, rig: {kind: scene, scene: gantry}, output: {field: f}}\n")
+    with pytest.raises(ConfigError, match=r"runs\[0\] \(b\): run: missing required key\(s\) \['method'\]"):
+        load_run_configs(tmp_path / "bad.yaml")
