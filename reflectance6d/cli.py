@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "reflectance6d.commands.demo",
     "reflectance6d.commands.capture",
     "rig.devices.cli",
+    "reflectance6d.commands.bench",
 ]
 
 
