@@ -154,14 +154,16 @@ class AdaptivePlan(Plan):
 
     def _color(self, clique, member, grid) -> np.ndarray:
         how = self.settings.coloring
-        best = None
-        if how in ("greedy", "best"):
-            best = color_cliques(clique, member, grid.n_blocks)
-        if how in ("lattice", "best"):
-            lat = lattice_color_cliques(clique, member, grid.grid_shape)
-            if best is None or lat[1] < best[1]:
-                best = lat
-        return best[0].copy()
+        if how == "greedy":
+            return color_cliques(clique, member, grid.n_blocks)[0].copy()
+        lat = lattice_color_cliques(clique, member, grid.grid_shape)
+        if how == "lattice" or clique.size == 0:
+            return lat[0].copy()
+        # the largest clique is a lower bound: a lattice that reaches it is optimal
+        if lat[1] <= int(np.bincount(clique).max()):
+            return lat[0].copy()
+        greedy = color_cliques(clique, member, grid.n_blocks)
+        return (lat if lat[1] <= greedy[1] else greedy)[0].copy()
 
     def _build_prediction(self, level: int) -> None:
         """Sparse matrices of the entries stored at coarser levels (for subtract_stored)."""
