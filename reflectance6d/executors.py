@@ -71,12 +71,15 @@ def _count(spec: str, default: int) -> int:
 
 
 @contextlib.contextmanager
-def open_executor(spec: str | Executor | None = None) -> Iterator[Executor]:
+def open_executor(spec: str | Executor | None = None, *, preload: Iterable[str] = ()) -> Iterator[Executor]:
     """An executor from a spec string (see the module docstring), shut down on exit.
 
     An ``Executor`` instance passes through unchanged (and is not shut down).
-    ``None`` means ``"serial"``.
+    ``None`` means ``"serial"``. ``preload`` names modules that worker processes import
+    before their first task (the forkserver imports them once for all its workers;
+    Dask workers get them as ``preload``), e.g. to load compiled kernels.
     """
+    preload = list(preload)
     if isinstance(spec, Executor):
         yield spec
         return
@@ -94,13 +97,21 @@ def open_executor(spec: str | Executor | None = None) -> Iterator[Executor]:
             yield ex
     elif kind == "processes":
         method = "forkserver" if sys.platform.startswith("linux") else "spawn"
-        with ProcessPoolExecutor(max_workers=_count(spec, ncpu), mp_context=multiprocessing.get_context(method)) as ex:
+        ctx = multiprocessing.get_context(method)
+        init = None
+        if method == "forkserver" and preload:
+            ctx.set_forkserver_preload(preload)  # takes effect when the forkserver starts
+        elif preload:
+            init = _import_modules
+        with ProcessPoolExecutor(max_workers=_count(spec, ncpu), mp_context=ctx, initializer=init,
+                                 initargs=(preload,) if init else ()) as ex:
             yield ex
     elif kind == "dask-local":
         from dask.distributed import Client, LocalCluster
 
         n = _count(spec, ncpu)
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                          preload=preload or None) as cluster:
             with Client(cluster) as client:
                 yield client.get_executor()
     elif kind == "dask":
@@ -113,6 +124,13 @@ def open_executor(spec: str | Executor | None = None) -> Iterator[Executor]:
             yield client.get_executor()
     else:
         raise ConfigError(f"executor {spec!r} is not one of {EXECUTOR_SPECS}")
+
+
+def _import_modules(names) -> None:
+    import importlib
+
+    for name in names:
+        importlib.import_module(name)
 
 
 def executor_workers(executor: Executor) -> int:

@@ -55,6 +55,7 @@ __all__ = [
 ]
 
 _TASKS_PER_WORKER = 2
+_PRELOAD = ("reflectance6d.relight_preload",)
 
 
 # ---------------------------------------------------------------------- light fields
@@ -133,7 +134,7 @@ def dual(
     grids = {}
     hp, wp = source.projector_shape
     out = np.zeros((hp, wp, source.channels))
-    with open_executor(executor) as ex:
+    with open_executor(executor, preload=_PRELOAD) as ex:
         tasks = plan_tasks(source, sorted(y), executor_workers(ex) * _TASKS_PER_WORKER, active_rows=active)
         args = []
         for t in tasks:
@@ -173,7 +174,7 @@ def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) 
     ks = source.keys() if keys is None else [parse_key(k) for k in keys]
     views = {k: source.view(k) for k in ks}
     out = {k: np.zeros((v.n_camera, c)) for k, v in views.items()}
-    with open_executor(executor) as ex:
+    with open_executor(executor, preload=_PRELOAD) as ex:
         tasks = plan_tasks(source, ks, executor_workers(ex) * _TASKS_PER_WORKER)
         results = run_tasks(ex, primal_task, [(source, t, p) for t in tasks], label="relight primal", progress=progress)
     for r in results:

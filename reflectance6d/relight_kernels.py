@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["rmatvec_into", "matvec", "F16_TABLE", "kernel_values"]
+__all__ = ["rmatvec_into", "matvec", "F16_TABLE", "kernel_values", "warm_up"]
 
 
 def _f16_table() -> np.ndarray:
@@ -214,3 +214,18 @@ def matvec(indptr, indices, data, x) -> np.ndarray:
     else:
         _matvec_f(indptr, indices, data, _NO_TABLE, x, out)
     return out
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels for the common argument types."""
+    from . import relight_tasks  # noqa: F401 - the task code workers will run
+
+    indptr = np.array([0, 1], np.int64)
+    for idx_dtype in (np.uint32, np.int32):
+        idx = np.zeros(1, idx_dtype)
+        for vdt in (np.float16, np.float32):
+            for c in (1, 3):
+                data = np.zeros((1, c), vdt)
+                y = np.zeros((1, c))
+                rmatvec_into(indptr, idx, data, y, np.zeros((1, c)))
+                matvec(indptr, idx, data, y)

@@ -1,0 +1,10 @@
+"""Imported by worker processes before their first relight task (see executors.preload).
+
+Imports the relight task code and runs every kernel once on tiny arrays, so compiled
+kernels (from numba's on-disk cache) are in memory before work arrives. In a
+``forkserver`` pool this happens once in the server and every forked worker inherits it.
+"""
+
+from .relight_kernels import warm_up
+
+warm_up()
