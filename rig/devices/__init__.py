@@ -21,6 +21,7 @@ radiometry     camera response curves, projector gamma, black level and ambient 
 config         rig configuration YAML → a RealRig implementing the rig protocol
 fakes          in-memory devices (projector, cameras, a lagging camera) for tests
 fake_sdks      stand-ins for the harvesters and gphoto2 APIs, for contract tests
+cli            the ``reflectance6d devices`` subcommand (check, latency, response, gamma)
 """
 
 __all__: list[str] = []

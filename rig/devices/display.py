@@ -149,11 +149,16 @@ class DisplayProjector(Projector):
     in the window or closing it makes the next ``show`` raise DeviceError.
     """
 
+    _open_count = 0  # SDL's video subsystem is per process: one projector window at a time
+
     def __init__(self, settings: DisplaySettings | None = None, **options) -> None:
+        self._closed = True
         if settings is None:
             settings = DisplaySettings(**options)
         elif options:
             raise ConfigError(f"give either settings or options, not both (got {sorted(options)})")
+        if DisplayProjector._open_count:
+            raise DeviceError("a DisplayProjector is already open in this process; close it first (one per process)")
         self.settings = settings
         if settings.x11_display:
             os.environ["DISPLAY"] = settings.x11_display
@@ -165,21 +170,22 @@ class DisplayProjector(Projector):
         except pygame.error as exc:
             raise DeviceError(f"SDL could not open the display (DISPLAY={os.environ.get('DISPLAY')!r}): {exc}") from exc
         self._closed = False
+        DisplayProjector._open_count += 1
         driver = pygame.display.get_driver()
         if driver in _NO_SCREEN_DRIVERS:
-            pygame.display.quit()
+            self.close()
             raise DeviceError(
                 f"SDL fell back to its {driver!r} video driver, which shows nothing: no display reachable "
                 f"(DISPLAY={os.environ.get('DISPLAY')!r}, WAYLAND_DISPLAY={os.environ.get('WAYLAND_DISPLAY')!r})"
             )
         sizes = pygame.display.get_desktop_sizes()
         if settings.display >= len(sizes):
-            pygame.display.quit()
+            self.close()
             raise ConfigError(f"display={settings.display} but SDL sees {len(sizes)} display(s): {sizes} (W, H)")
         width, height = sizes[settings.display]
         self.screen_shape = (int(height), int(width))
         if settings.shape is not None and settings.shape != self.screen_shape:
-            pygame.display.quit()
+            self.close()
             raise ConfigError(
                 f"display {settings.display} runs at {width}×{height} (W×H) but the rig config expects "
                 f"shape {list(settings.shape)} (H, W); set the projector to its native resolution or fix 'shape'"
@@ -187,7 +193,7 @@ class DisplayProjector(Projector):
         if settings.region is not None:
             x, y, w, h = settings.region
             if x + w > width or y + h > height:
-                pygame.display.quit()
+                self.close()
                 raise ConfigError(f"region {list(settings.region)} (x, y, w, h) exceeds display {settings.display} of {width}×{height}")
             self._rect = (x, y, w, h)
         else:
@@ -198,7 +204,7 @@ class DisplayProjector(Projector):
             self._window.set_fullscreen(desktop=True)
             self._renderer = video.Renderer(self._window, index=self._driver_index(settings.renderer), vsync=settings.vsync)
         except pygame.error as exc:
-            pygame.display.quit()
+            self.close()
             raise DeviceError(f"could not open a full-screen window on display {settings.display}: {exc}") from exc
         pygame.mouse.set_visible(False)
         out = self._renderer.get_viewport()
@@ -280,6 +286,7 @@ class DisplayProjector(Projector):
         if getattr(self, "_closed", True):
             return
         self._closed = True
+        DisplayProjector._open_count -= 1
         for name in ("_texture", "_renderer"):
             if hasattr(self, name):
                 delattr(self, name)

@@ -11,10 +11,9 @@ check in docs/real-devices.md.
 
 from __future__ import annotations
 
-import contextlib
 import types
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import cv2
 import numpy as np

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from capture.plan import capture
-from reflectance6d.errors import ConfigError
+from reflectance6d.errors import ConfigError, DeviceError
 from rig.device_rig import DeviceRig
 from rig.devices.config import load_rig_config, open_rig, parse_rig_config
 from rig.devices.display import DisplayProjector, pattern_to_codes
@@ -131,3 +131,10 @@ def test_without_stale_detection_the_same_spikes_corrupt_the_transport(xvfb):
     wrong, _ = _identity_error(result.transports[0], n)
     assert stats.stale_frames == 0
     assert wrong >= n // 8  # the late frames stored the previous pixel's image
+
+
+def test_only_one_projector_window_per_process(xvfb):
+    with DisplayProjector():
+        with pytest.raises(DeviceError, match="already open"):
+            DisplayProjector()
+    DisplayProjector().close()  # free again after closing
