@@ -138,3 +138,14 @@ def test_only_one_projector_window_per_process(xvfb):
         with pytest.raises(DeviceError, match="already open"):
             DisplayProjector()
     DisplayProjector().close()  # free again after closing
+
+
+def test_fixed_block_through_the_rig_config_recovers_the_identity(xvfb):
+    """The seed's fixed block scan (Section 3.1) through the same real loop: far fewer
+    frames than brute force, the same exact identity."""
+    with open_rig(CONFIG) as rig:
+        result = capture(rig, "fixed-block", {"block": 8, "threshold": 0.5})
+    n = 24 * 32
+    assert result.frames < n // 4
+    wrong, err = _identity_error(result.transports[0], n)
+    assert wrong == 0 and err == 0.0
