@@ -22,6 +22,10 @@ COMMAND_MODULES = [
     "reflectance6d.commands.capture",
     "rig.devices.cli",
     "reflectance6d.commands.bench",
+    "reflectance6d.commands.relight",
+    "reflectance6d.commands.info",
+    "reflectance6d.commands.export",
+    "reflectance6d.commands.verify",
 ]
 
 
