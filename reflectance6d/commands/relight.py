@@ -93,7 +93,6 @@ def load_light_field(path: Path, keys, *, allow_missing: bool = False):
     import numpy as np
 
     from reflectance6d.errors import ConfigError, ShapeError, StoreError
-    from reflectance6d.images import read_image
     from reflectance6d.store_layout import ViewKey
 
     path = Path(path)
@@ -132,7 +131,16 @@ def load_light_field(path: Path, keys, *, allow_missing: bool = False):
     if missing and not allow_missing:
         raise ShapeError(f"light field {str(path)!r} has {len(found)} patterns for {len(keys)} views; missing "
                          f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''} (or pass --allow-missing)")
-    return {k: read_image(f) for k, f in found.items()}
+    return {k: _read(f, 'light field image') for k, f in found.items()}
+
+
+def _read(path: Path, what: str):
+    from reflectance6d.errors import ConfigError
+    from reflectance6d.images import read_image
+
+    if not Path(path).is_file():
+        raise ConfigError(f"{what} {str(path)!r} does not exist")
+    return read_image(path)
 
 
 def _write_outputs(out: Path, image) -> list[Path]:
@@ -158,7 +166,6 @@ def run_relight(args) -> int:
 
     from reflectance6d import relight
     from reflectance6d.errors import ConfigError
-    from reflectance6d.images import read_image
     from reflectance6d.store import FieldStore
     from reflectance6d.store_layout import parse_key
 
@@ -169,7 +176,7 @@ def run_relight(args) -> int:
     progress = not args.quiet
     common = dict(upsample=args.upsample, executor=args.executor, progress=progress)
     if args.primal is not None:
-        pattern = read_image(args.primal) * args.intensity
+        pattern = _read(args.primal, "projector pattern") * args.intensity
         images = relight.primal(store, pattern, executor=args.executor, progress=progress)
         written = []
         for k, img in images.items():
@@ -194,7 +201,7 @@ def run_relight(args) -> int:
             if "=" not in args.matte:
                 raise ConfigError(f"--matte {args.matte!r} is not KEY=IMAGE (e.g. 0:3=matte.exr)")
             key, image_path = args.matte.split("=", 1)
-            image = relight.matte(store, parse_key(key), read_image(Path(image_path)) * args.intensity, **common)
+            image = relight.matte(store, parse_key(key), _read(Path(image_path), "matte") * args.intensity, **common)
         else:
             lf = load_light_field(args.light_field, keys, allow_missing=args.allow_missing)
             if isinstance(lf, dict):
