@@ -1,0 +1,175 @@
+"""Field-store benchmark: bytes per entry, write/load time, relight time vs bandwidth bound.
+
+    .venv/bin/python benchmarks/bench_store.py            # the full-size field of the issue
+    .venv/bin/python benchmarks/bench_store.py --quick    # small smoke run
+
+Data: synthetic RGB transports with locality (reflectance6d.store_synthetic): 480×640
+camera, 768×1024 projector, ~50 entries per camera pixel (a 3×3 direct blur plus an
+indirect tail within 48 projector pixels), float32 values. Two base views are
+generated; the 16 positions are made from them by rolling the projector image down by
+k rows (indices + k·Wp modulo the projector size) and scaling the values by
+(1 + 0.01 k), so every position has its own arrays in memory and on disk.
+
+Prints, for the field store (pcodec, float16 values unless noted):
+- bytes on disk per stored entry (the seed stored three float32: 12 B);
+- write time (durable: fsync before the commit marker) and load time per position;
+- the dual relight ``p'' = Σ_k T_kᵀ c''_k`` over all positions (float64 accumulation)
+  in memory (1 and 2 threads) and straight from the store, and the primal;
+- the memory-bandwidth bound of the in-memory dual: bytes the product must touch
+  (indices 4 B + values 6 B per entry, row pointers and light per camera pixel, the
+  float64 output read and written once per position) divided by the measured copy
+  bandwidth (numpy copy of 512 MB, read + written bytes per second), with 1 and 2
+  threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from reflectance6d import relight  # noqa: E402
+from reflectance6d.relight_tasks import MemorySource  # noqa: E402
+from reflectance6d.store import FieldStore, ViewKey  # noqa: E402
+from reflectance6d.store_synthetic import synthetic_transport  # noqa: E402
+from reflectance6d.transport import SparseTransport, Transport  # noqa: E402
+
+
+def derived_view(base: Transport, k: int) -> Transport:
+    m = base.levels[0].matrix
+    n_proj = base.n_projector
+    wp = base.projector_shape[1]
+    idx = ((m.indices.astype(np.int64) + k * wp) % n_proj).astype(np.int32)
+    data = (m.data * np.float32(1.0 + 0.01 * k)).astype(np.float32)
+    return Transport.flat(SparseTransport(m.shape, m.indptr.copy(), idx, data), base.camera_shape, base.projector_shape)
+
+
+def copy_bandwidth(n_threads: int, nbytes: int = 512 * 2**20, repeats: int = 5) -> float:
+    """Bytes read + written per second by numpy copies of ``nbytes`` split over threads."""
+    a = np.random.default_rng(0).random(nbytes // 8)
+    b = np.empty_like(a)
+    np.copyto(b, a)
+    parts = np.array_split(np.arange(a.size), n_threads)
+    bounds = [(int(p[0]), int(p[-1]) + 1) for p in parts]
+
+    def work(lo, hi):
+        np.copyto(b[lo:hi], a[lo:hi])
+
+    best = np.inf
+    for _ in range(repeats):
+        ts = [threading.Thread(target=work, args=bd) for bd in bounds]
+        t0 = time.perf_counter()
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        best = min(best, time.perf_counter() - t0)
+    return 2 * a.nbytes / best
+
+
+def timed(fn, repeats: int = 3):
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small field (120×160 camera, 192×256 projector, 4 positions)")
+    ap.add_argument("--positions", type=int, default=None)
+    ap.add_argument("--dir", type=Path, default=None, help="where to write the field (default: a temp dir)")
+    ap.add_argument("--keep", action="store_true", help="keep the field on disk")
+    args = ap.parse_args(argv)
+    cam, proj, n_pos = ((120, 160), (192, 256), 4) if args.quick else ((480, 640), (768, 1024), 16)
+    n_pos = args.positions or n_pos
+    work = Path(tempfile.mkdtemp(prefix="bench_store_", dir=args.dir))
+    print(f"# bench_store: {n_pos} positions, camera {cam[0]}x{cam[1]}, projector {proj[0]}x{proj[1]}, "
+          f"~50 entries/pixel, RGB; {os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f}")
+    try:
+        t0 = time.perf_counter()
+        bases = [synthetic_transport(cam, proj, nnz_per_pixel=50, rng=b) for b in range(2)]
+        views = [bases[k % 2] if k < 2 else derived_view(bases[k % 2], k) for k in range(n_pos)]
+        nnz = [v.nnz for v in views]
+        print(f"generated in {time.perf_counter() - t0:.1f} s; entries per position {np.mean(nnz) / 1e6:.2f} M "
+              f"({np.mean(nnz) / (cam[0] * cam[1]):.1f} per camera pixel)")
+
+        # ---- bytes per entry, per codec/precision (one position each)
+        print("\n## bytes on disk per stored entry (one position; seed: 3 x float32 = 12 B)")
+        for dtype, comp in [("float16", "pcodec"), ("float16", "blosc"), ("float32", "pcodec")]:
+            s = FieldStore.create(work / f"size_{dtype}_{comp}.r6d", projector_shape=proj, channels=3,
+                                  value_dtype=dtype, compression=comp)
+            t_w, _ = timed(lambda: s.write_position(0, views[0], replace=True), repeats=1)
+            b = s.nbytes(0)
+            print(f"{dtype:8s} {comp:7s}: {b / nnz[0]:5.2f} B/entry ({b / 1e6:6.1f} MB), {12 * nnz[0] / b:4.2f}x "
+                  f"smaller than 12 B; write {t_w:.2f} s")
+            shutil.rmtree(s.path)
+
+        # ---- the field: write and load per position
+        print(f"\n## write / load per position (float16, pcodec, durable), {n_pos} positions")
+        store = FieldStore.create(work / "field.r6d", projector_shape=proj, channels=3, value_dtype="float16")
+        w_times = []
+        for k, v in enumerate(views):
+            t = time.perf_counter()
+            store.write_position(k, v, capture={"synthetic": True})
+            w_times.append(time.perf_counter() - t)
+        total_b = store.nbytes()
+        print(f"write: median {np.median(w_times):.2f} s, max {np.max(w_times):.2f} s per position; field "
+              f"{total_b / 1e9:.2f} GB, {total_b / sum(nnz):.2f} B/entry")
+        r_times = [timed(lambda k=k: store.read_view(k), repeats=1)[0] for k in range(min(n_pos, 4))]
+        print(f"load as Transport (float32 values): median {np.median(r_times):.2f} s per position")
+        t_load, mem = timed(lambda: MemorySource.from_store(store), repeats=1)
+        print(f"load raw for relighting (float16 kept): {t_load / n_pos:.2f} s per position, "
+              f"{mem.nbytes / 1e9:.2f} GB in memory")
+        del views, bases
+
+        # ---- relight
+        rng = np.random.default_rng(0)
+        keys = store.keys()
+        lights = {k: rng.uniform(0, 1, cam + (3,)) for k in keys}
+        n_cam = cam[0] * cam[1]
+        n_proj = proj[0] * proj[1]
+        touched = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
+        bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
+        print(f"\n## dual relight of {n_pos} positions (float64 accumulation)")
+        print(f"bytes touched {touched / 1e9:.2f} GB; copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), "
+              f"{bw2 / 1e9:.1f} GB/s (2 threads)")
+        print(f"bandwidth bound: {touched / bw1:.3f} s (1 thread), {touched / bw2:.3f} s (2 threads)")
+        relight.dual(mem, {keys[0]: lights[keys[0]]})  # compile / warm
+        ref = None
+        for spec, bw in [("serial", bw1), ("threads:2", bw2)]:
+            t, img = timed(lambda spec=spec: relight.dual(mem, lights, executor=spec))
+            ref = img if ref is None else ref
+            print(f"in memory, {spec:10s}: {t:.3f} s = {t / (touched / bw):.2f}x the bound "
+                  f"({sum(nnz) / t / 1e6:.0f} M entries/s); max |diff| vs serial {np.abs(img - ref).max():.1e}")
+        for spec in ["threads:2", "processes:2"]:
+            relight.dual(store, {keys[0]: lights[keys[0]]}, executor=spec)  # warm workers/caches
+            t, img = timed(lambda spec=spec: relight.dual(store, lights, executor=spec), repeats=1)
+            print(f"from the store, {spec:11s}: {t:.2f} s ({t / n_pos:.2f} s per position, decode included); "
+                  f"max rel diff {np.abs(img - ref).max() / np.abs(ref).max():.1e}")
+        pattern = rng.uniform(0, 1, proj + (3,))
+        t, _ = timed(lambda: relight.primal(mem, pattern, executor="threads:2"))
+        print(f"primal of {n_pos} positions in memory, threads:2: {t:.3f} s")
+        t, _ = timed(lambda: relight.area_light(mem, executor="threads:2"))
+        print(f"area light over all {n_pos} positions in memory, threads:2: {t:.3f} s")
+        if args.keep:
+            print(f"\nfield kept at {store.path}")
+    finally:
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
