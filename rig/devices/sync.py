@@ -10,8 +10,9 @@ Three things go wrong between ``projector.show`` and ``camera.capture`` on real 
 2. **stale frames**: a frame that still shows the previous pattern (latency spike,
    a frame queued in the camera's buffer) or one of the few before it.
    :class:`SyncedCamera` compares the first frame after a pattern change with the
-   frames of the last ``stale_history`` patterns at the same exposure; while it
-   agrees with one of them within the camera's noise it re-acquires, up to
+   frames of the last ``stale_history`` patterns at the same exposure (those that
+   showed a different pattern); while it agrees with one of them within the
+   camera's noise it re-acquires, up to
    ``stale_timeout_s`` after the change, and then accepts (the pattern change may
    really not be visible to this camera — e.g. a projector pixel outside its view).
    Frames whose timestamp says they were exposed before the pattern was on screen,
@@ -26,12 +27,13 @@ The wrappers are plain :class:`rig.interfaces.Projector` / :class:`Camera` objec
 
 The camera noise used by the comparison is measured on the fly from repeated
 captures of one pattern (the black frames every DeviceRig takes first): the robust
-std of the difference of two such frames, in DN; until then, the robust spread of
-the difference being judged stands in for it.
+std of the difference of two such frames, in DN; until then, a robust estimate from
+the spatial gradient of the difference being judged stands in for it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -132,6 +134,7 @@ class SyncState:
     stats: SyncStats = field(default_factory=SyncStats)
     generation: int = 0
     shown_s: float = float("-inf")
+    pattern_keys: dict = field(default_factory=dict)  # generation -> digest of its pattern (recent ones)
 
     @property
     def ready_s(self) -> float:
@@ -163,6 +166,9 @@ class SyncedProjector(Projector):
         st = self.state
         st.shown_s = getattr(self.projector, "last_shown_s", None) or time.monotonic()
         st.generation += 1
+        st.pattern_keys[st.generation] = hashlib.blake2b(p.tobytes(), digest_size=16).digest()
+        for g in [g for g in st.pattern_keys if g < st.generation - 64]:
+            del st.pattern_keys[g]
         st.stats.patterns += 1
         self._last = p.copy()
         wait = st.ready_s - time.monotonic()
@@ -256,15 +262,17 @@ class SyncedCamera(Camera):
         """True when ``frame`` equals ``ref`` within the noise.
 
         The noise is the frame-difference std measured on two captures of one pattern,
-        or, until such a pair has been seen, the robust spread (MAD) of this very
-        difference (a changed pattern alters few pixels or shifts many alike, neither
-        of which moves the MAD much).
+        or, until such a pair has been seen, estimated from this very difference image:
+        the robust spread (MAD) of its horizontal neighbour differences / √2. A pattern
+        change makes the difference piecewise smooth (zero gradient away from the edges
+        of lit areas), so the estimate follows the noise, not the size of the change.
         """
         s = self.state.settings
         sigma = self._noise.get(exposure)
         if sigma is None:
-            d = (np.asarray(frame, np.float64) - ref).ravel()
-            sigma = float(1.4826 * np.median(np.abs(d - np.median(d))))
+            d = np.asarray(frame, np.float64) - ref
+            g = np.diff(d, axis=1) if d.shape[1] > 1 else np.diff(d, axis=0)
+            sigma = float(1.4826 * np.median(np.abs(g)) / np.sqrt(2)) if g.size else 0.0
         thr = max(s.min_change_dn, s.noise_sigmas * sigma)
         return not frames_differ(frame, ref, threshold_dn=thr, min_pixels=s.min_changed_pixels)
 
@@ -283,7 +291,9 @@ class SyncedCamera(Camera):
             d = d[np.isfinite(d)]
             if d.size and np.any(d != 0):
                 self._noise[exp] = float(1.4826 * np.median(np.abs(d - np.median(d))))
-        older = [r for g, r in refs if g < gen]
+        # a frame may legitimately match an earlier pattern's frame if it is the same pattern
+        key = st.pattern_keys.get(gen)
+        older = [r for g, r in refs if g < gen and (key is None or st.pattern_keys.get(g) != key)]
         if s.stale_check and self._settled != gen and older:
             rejected = 0
 

@@ -145,7 +145,10 @@ def test_fixed_block_through_the_rig_config_recovers_the_identity(xvfb):
     frames than brute force, the same exact identity."""
     with open_rig(CONFIG) as rig:
         result = capture(rig, "fixed-block", {"block": 8, "threshold": 0.5})
+        stats = rig.sync.stats
     n = 24 * 32
     assert result.frames < n // 4
+    # label frames repeat patterns and light large areas: none may be mistaken for stale
+    assert stats.unchanged_accepted == 0 and stats.stale_frames == 0
     wrong, err = _identity_error(result.transports[0], n)
     assert wrong == 0 and err == 0.0
