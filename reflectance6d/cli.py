@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "reflectance6d.commands.info",
     "reflectance6d.commands.export",
     "reflectance6d.commands.verify",
+    "reflectance6d.commands.calibrate",
 ]
 
 
