@@ -55,18 +55,21 @@ def test_capture_command_runs_the_gantry_scene_and_relights_it(tmp_path):
     assert r.returncode == 0 and "0 position(s) captured, 9 already in the field" in r.stdout
 
 
-def test_errors_exit_2_and_say_why(tmp_path):
+def test_errors_exit_2_and_say_why(tmp_path, capsys, monkeypatch):
+    from reflectance6d.cli import main
+
+    monkeypatch.chdir(tmp_path)
     run = {"name": "x", "rig": {"kind": "scene", "scene": "gantry", "projector": [4, 4], "camera": [6, 8]},
            "method": {"name": "brute-force"}, "output": {"field": "out/f.r6d"}}
     (tmp_path / "run.yaml").write_text(yaml.safe_dump(run))
-    r = _cli("capture", "run.yaml", "--resume", cwd=tmp_path)
-    assert r.returncode == 2 and "nothing to resume" in r.stderr
+    assert main(["capture", "run.yaml", "--resume"]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
     run["method"]["settings"] = {"sqare": 2}
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(run))
-    r = _cli("capture", "bad.yaml", cwd=tmp_path)
-    assert r.returncode == 2 and "unknown setting(s) ['sqare']" in r.stderr
+    assert main(["capture", "bad.yaml"]) == 2
+    assert "unknown setting(s) ['sqare']" in capsys.readouterr().err
     run["method"] = {"name": "brute-force"}
     run["positions"] = {"stations": [[0.0, 0.0, 0.5]]}
     (tmp_path / "far.yaml").write_text(yaml.safe_dump(run))
-    r = _cli("capture", "far.yaml", cwd=tmp_path)
-    assert r.returncode == 2 and "station 0 z=0.5 m lies outside the workspace" in r.stderr
+    assert main(["capture", "far.yaml", "--quiet"]) == 2
+    assert "station 0 z=0.5 m lies outside the workspace" in capsys.readouterr().err

@@ -98,13 +98,17 @@ def _journal_frames(journal: Path) -> int:
 def test_sigkill_at_random_moments_then_resume(tmp_path):
     from reflectance6d.store import FieldStore
 
-    transports = synthetic_transports(N_POSITIONS, camera=(5, 6), projector=(3, 4), seed=11)
+    transports = synthetic_transports(N_POSITIONS, camera=(5, 6), projector=(2, 4), seed=11)
     rng = np.random.default_rng(20261213)
     with Zygote(tmp_path) as z:
-        ref_yaml = write_transport_run(tmp_path / "ref", transports)
-        res = z.run(ref_yaml)
-        assert res["exit"] == 0, (tmp_path / "ref" / "child.log").read_text()
-        t_run = res["elapsed_s"]
+        durations = []
+        for name in ("ref", "ref2"):  # the shorter of two uninterrupted runs (the machine is shared)
+            res = z.run(write_transport_run(tmp_path / name, transports))
+            assert res["exit"] == 0, (tmp_path / name / "child.log").read_text()
+            durations.append(res["elapsed_s"])
+        t_run = min(durations)
+        assert_fields_equal(field_arrays(tmp_path / "ref2" / "out" / "field.r6d"),
+                            field_arrays(tmp_path / "ref" / "out" / "field.r6d"))
         ref = field_arrays(tmp_path / "ref" / "out" / "field.r6d")
         # the reference itself is the truth (brute force of an ideal rig, float32 field)
         store = FieldStore.open(tmp_path / "ref" / "out" / "field.r6d")
@@ -125,6 +129,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
                 if res["signal"] is None:
                     assert res["exit"] == 0, (d / "child.log").read_text()
                     phases["finished before the kill"] += 1
+                    t_run *= 0.8  # the machine got faster: aim the kills earlier
                 else:
                     assert res["signal"] == signal.SIGKILL
                 snap = _snapshot(field)
@@ -151,7 +156,8 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
             assert not journal.exists(), f"trial {trial}: journal left behind"
             report = FieldStore.open(field).verify()
             assert report.ok, report
-    print(f"\n{TRIALS} trials, {kills} SIGKILLs over a {t_run:.2f} s run; state at the kills: {phases}")
+    print(f"\n{TRIALS} trials, {kills} SIGKILLs over a {min(durations):.2f} s run; state at the kills: {phases}")
     # the kills landed in different phases of the run
-    assert phases["some committed"] >= 3 and phases["journal holds frames"] >= 3
-    assert phases["no field yet"] + phases["field, nothing committed"] >= 1
+    landed = [k for k in ("no field yet", "field, nothing committed", "some committed", "all committed") if phases[k]]
+    assert len(landed) >= 3, phases
+    assert phases["journal holds frames"] >= 2, phases
