@@ -275,6 +275,7 @@ def run_capture(
         if resume and not cfg.output.journal.exists() and not cfg.output.field.exists():
             raise ConfigError(f"--resume: nothing to resume for run {cfg.name!r}: neither the field "
                               f"{str(cfg.output.field)!r} nor the journal {str(cfg.output.journal)!r} exists")
+        session.check_targets()  # before anything is created or moved
         meta = {"run": cfg.name, "run_digest": digest, "rig": session.describe(), "method": cfg.method.name}
         sink = open_sink(session.projector_shape, session.channels, meta)
         journal = Journal.open(cfg.output.journal, digest, cfg.journal)
@@ -284,7 +285,6 @@ def run_capture(
                 log.info("position %d is committed; removing its stale journal", p)
                 journal.position(p).discard()
         todo = [p for p in session.positions if p.index not in committed]
-        session.check_targets()
         report.skipped = sorted(committed & {p.index for p in session.positions})
         log.info("run %s (%s): %d positions, %d committed, %d to capture; journal %s",
                  cfg.name, digest, len(session.positions), len(report.skipped), len(todo), journal.directory)

@@ -73,3 +73,6 @@ def test_errors_exit_2_and_say_why(tmp_path, capsys, monkeypatch):
     (tmp_path / "far.yaml").write_text(yaml.safe_dump(run))
     assert main(["capture", "far.yaml", "--quiet"]) == 2
     assert "station 0 z=0.5 m lies outside the workspace" in capsys.readouterr().err
+    # an invalid run creates no field and no journal; its log says why
+    assert not (tmp_path / "out" / "f.r6d").exists() and not (tmp_path / "out" / "f.r6d.journal").exists()
+    assert "lies outside the workspace" in (tmp_path / "out" / "f.r6d.log").read_text()
