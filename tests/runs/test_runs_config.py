@@ -78,7 +78,7 @@ def test_digest_covers_what_decides_the_frames_only():
 def test_multi_run_files_and_the_demo(tmp_path):
     from capture.run_config import load_run_configs
     from capture.run_session import RunSession
-    from conftest import HERE
+    from runs_helpers import HERE
 
     demo = load_run_configs(HERE.parents[1] / "datasets" / "runs" / "demo.yaml")
     assert [c.name for c in demo] == ["gantry", "mirror-array"]

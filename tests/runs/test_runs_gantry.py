@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import assert_fields_equal, field_arrays
+from runs_helpers import assert_fields_equal, field_arrays
 from fake_grbl import FakeGrbl
 
 from capture.run import run_capture

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_fields_equal, field_arrays, synthetic_transports, write_transport_run
+from runs_helpers import assert_fields_equal, field_arrays, synthetic_transports, write_transport_run
 
 from capture.run import run_capture
 from capture.run_config import load_run_config, parse_run_config

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from conftest import HERE, assert_fields_equal, field_arrays, synthetic_transports, write_transport_run
+from runs_helpers import HERE, assert_fields_equal, field_arrays, synthetic_transports, write_transport_run
 
 # the issue asks for at least 20 trials; R6D_SIGKILL_TRIALS may raise it (never lower)
 TRIALS = max(20, int(os.environ.get("R6D_SIGKILL_TRIALS", "20")))

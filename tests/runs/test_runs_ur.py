@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import assert_fields_equal, field_arrays
+from runs_helpers import assert_fields_equal, field_arrays
 from ur_harness import FakeUR
 
 from capture.run import run_capture
