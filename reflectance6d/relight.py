@@ -54,8 +54,14 @@ __all__ = [
     "StoreSource",
 ]
 
-_TASKS_PER_WORKER = 2
 _PRELOAD = ("reflectance6d.relight_preload",)
+
+
+def _tasks_per_worker(source) -> int:
+    """In memory every entry costs the same, so one nnz-balanced task per worker;
+    from a store (decode times vary, workers may differ) two, for balance."""
+    return 1 if isinstance(source, MemorySource) else 2
+
 
 
 # ---------------------------------------------------------------------- light fields
@@ -135,7 +141,7 @@ def dual(
     hp, wp = source.projector_shape
     out = np.zeros((hp, wp, source.channels))
     with open_executor(executor, preload=_PRELOAD) as ex:
-        tasks = plan_tasks(source, sorted(y), executor_workers(ex) * _TASKS_PER_WORKER, active_rows=active)
+        tasks = plan_tasks(source, sorted(y), executor_workers(ex) * _tasks_per_worker(source), active_rows=active)
         args = []
         for t in tasks:
             items = []
@@ -155,7 +161,10 @@ def dual(
                 totals[gid] = t
     for gid, t in totals.items():
         g = grids[gid]
-        out += g.expand(t / g.block_areas()[:, None], mode=upsample)
+        if g.is_pixels:
+            out += t.reshape(out.shape)
+        else:
+            out += g.expand(t / g.block_areas()[:, None], mode=upsample)
     return out
 
 
@@ -175,7 +184,7 @@ def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) 
     views = {k: source.view(k) for k in ks}
     out = {k: np.zeros((v.n_camera, c)) for k, v in views.items()}
     with open_executor(executor, preload=_PRELOAD) as ex:
-        tasks = plan_tasks(source, ks, executor_workers(ex) * _TASKS_PER_WORKER)
+        tasks = plan_tasks(source, ks, executor_workers(ex) * _tasks_per_worker(source))
         results = run_tasks(ex, primal_task, [(source, t, p) for t in tasks], label="relight primal", progress=progress)
     for r in results:
         for key, r0, r1, vals in r:

@@ -14,12 +14,14 @@ table (numba has no float16 arrays): values stay 2 bytes in memory, exactly as s
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["rmatvec_into", "matvec", "F16_TABLE", "kernel_values", "warm_up"]
+__all__ = ["rmatvec_into", "matvec", "tile_order", "F16_TABLE", "kernel_values", "warm_up"]
 
 
 def _f16_table() -> np.ndarray:
@@ -35,11 +37,12 @@ F16_TABLE = _f16_table()
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _rmatvec_f16(indptr, indices, data, table, y, out):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
+def _rmatvec_f16(indptr, indices, data, table, y, out, order):  # pragma: no cover - compiled
+    n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:  # unrolled: the common RGB case
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             y0 = y[i, 0]
             y1 = y[i, 1]
             y2 = y[i, 2]
@@ -49,12 +52,14 @@ def _rmatvec_f16(indptr, indices, data, table, y, out):  # pragma: no cover - co
                 out[j, 1] += table[data[p, 1]] * y1
                 out[j, 2] += table[data[p, 2]] * y2
     elif nc == 1:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             y0 = y[i, 0]
             for p in range(indptr[i], indptr[i + 1]):
                 out[indices[p], 0] += table[data[p, 0]] * y0
     else:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
                 for c in range(nc):
@@ -62,11 +67,12 @@ def _rmatvec_f16(indptr, indices, data, table, y, out):  # pragma: no cover - co
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _matvec_f16(indptr, indices, data, table, x, out):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
+def _matvec_f16(indptr, indices, data, table, x, out, order):  # pragma: no cover - compiled
+    n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             a0 = 0.0
             a1 = 0.0
             a2 = 0.0
@@ -79,14 +85,16 @@ def _matvec_f16(indptr, indices, data, table, x, out):  # pragma: no cover - com
             out[i, 1] = a1
             out[i, 2] = a2
     elif nc == 1:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             a0 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
                 a0 += table[data[p, 0]] * x[indices[p], 0]
             out[i, 0] = a0
     else:
         acc = np.zeros(nc)
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             for c in range(nc):
                 acc[c] = 0.0
             for p in range(indptr[i], indptr[i + 1]):
@@ -98,11 +106,12 @@ def _matvec_f16(indptr, indices, data, table, x, out):  # pragma: no cover - com
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _rmatvec_f(indptr, indices, data, table, y, out):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
+def _rmatvec_f(indptr, indices, data, table, y, out, order):  # pragma: no cover - compiled
+    n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:  # unrolled: the common RGB case
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             y0 = y[i, 0]
             y1 = y[i, 1]
             y2 = y[i, 2]
@@ -112,12 +121,14 @@ def _rmatvec_f(indptr, indices, data, table, y, out):  # pragma: no cover - comp
                 out[j, 1] += np.float64(data[p, 1]) * y1
                 out[j, 2] += np.float64(data[p, 2]) * y2
     elif nc == 1:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             y0 = y[i, 0]
             for p in range(indptr[i], indptr[i + 1]):
                 out[indices[p], 0] += np.float64(data[p, 0]) * y0
     else:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
                 for c in range(nc):
@@ -125,11 +136,12 @@ def _rmatvec_f(indptr, indices, data, table, y, out):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _matvec_f(indptr, indices, data, table, x, out):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
+def _matvec_f(indptr, indices, data, table, x, out, order):  # pragma: no cover - compiled
+    n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             a0 = 0.0
             a1 = 0.0
             a2 = 0.0
@@ -142,14 +154,16 @@ def _matvec_f(indptr, indices, data, table, x, out):  # pragma: no cover - compi
             out[i, 1] = a1
             out[i, 2] = a2
     elif nc == 1:
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             a0 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
                 a0 += np.float64(data[p, 0]) * x[indices[p], 0]
             out[i, 0] = a0
     else:
         acc = np.zeros(nc)
-        for i in range(n):
+        for ii in range(n):
+            i = order[ii]
             for c in range(nc):
                 acc[c] = 0.0
             for p in range(indptr[i], indptr[i + 1]):
@@ -161,6 +175,40 @@ def _matvec_f(indptr, indices, data, table, x, out):  # pragma: no cover - compi
 
 
 _NO_TABLE = np.zeros(0)
+
+
+def _order(order, n: int) -> np.ndarray:
+    if order is None:
+        return _identity(n)
+    order = np.asarray(order)
+    if order.dtype != np.int64 or order.shape != (n,):
+        raise ShapeError(f"order must be int64 ({n},), got {order.dtype} {order.shape}")
+    if n and (int(order.min()) < 0 or int(order.max()) >= n):
+        raise ShapeError(f"order holds rows outside 0..{n - 1}")
+    return order
+
+
+@functools.lru_cache(maxsize=16)
+def _identity(n: int) -> np.ndarray:
+    return np.arange(n, dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def tile_order(n_image_rows: int, width: int, tile: int = 32) -> np.ndarray:
+    """(n_image_rows·width,) int64: camera pixels in ``tile × tile`` tiles, row-major
+    inside each tile and across tiles.
+
+    Neighbouring camera pixels light neighbouring projector pixels, so visiting rows
+    tile by tile keeps the projector-side accumulator window small enough for the
+    caches (the scattered float64 updates, not streaming bandwidth, bound these
+    products). Cached; do not modify the returned array.
+    """
+    yy, xx = np.divmod(np.arange(n_image_rows * width, dtype=np.int64), width)
+    tiles_x = -(-width // tile)
+    key = ((yy // tile) * tiles_x + xx // tile) * (tile * tile) + (yy % tile) * tile + xx % tile
+    order = np.argsort(key, kind="stable").astype(np.int64)
+    order.setflags(write=False)
+    return order
 
 
 def kernel_values(data: np.ndarray) -> np.ndarray:
@@ -185,34 +233,38 @@ def _check(indptr, indices, data, vec, n_vec: int, name: str):
         raise ShapeError(f"{name} must be C-contiguous")
 
 
-def rmatvec_into(indptr, indices, data, y, out) -> None:
+def rmatvec_into(indptr, indices, data, y, out, *, order=None) -> None:
     """``out += Tᵀ y`` per channel.
 
     indptr (n + 1,) int64; indices (nnz,) uint32/int32; data (nnz, C) float16 bits
     (uint16, see :func:`kernel_values`), float32 or float64; y (n, C) float64;
     out (n_cols, C) float64, updated in place. Column indices must be < n_cols.
+    order : (n,) int64, the order rows are visited in (default 0..n-1); see
+    :func:`tile_order`. The result does not depend on it beyond rounding.
     """
     data = kernel_values(data)
+    order = _order(order, indptr.shape[0] - 1)
     _check(indptr, indices, data, y, indptr.shape[0] - 1, "y")
     if out.dtype != np.float64 or out.ndim != 2 or out.shape[1] != data.shape[1] or not out.flags.c_contiguous:
         raise ShapeError(f"out must be C-contiguous float64 (n_cols, {data.shape[1]}), got {out.dtype} {out.shape}")
     if data.dtype == np.uint16:
-        _rmatvec_f16(indptr, indices, data, F16_TABLE, y, out)
+        _rmatvec_f16(indptr, indices, data, F16_TABLE, y, out, order)
     else:
-        _rmatvec_f(indptr, indices, data, _NO_TABLE, y, out)
+        _rmatvec_f(indptr, indices, data, _NO_TABLE, y, out, order)
 
 
-def matvec(indptr, indices, data, x) -> np.ndarray:
+def matvec(indptr, indices, data, x, *, order=None) -> np.ndarray:
     """``T x`` per channel → (n, C) float64. x (n_cols, C) float64 (see rmatvec_into)."""
     data = kernel_values(data)
+    order = _order(order, indptr.shape[0] - 1)
     n = indptr.shape[0] - 1
     if x.dtype != np.float64 or x.ndim != 2 or x.shape[1] != data.shape[1] or not x.flags.c_contiguous:
         raise ShapeError(f"x must be C-contiguous float64 (n_cols, {data.shape[1]}), got {x.dtype} {x.shape}")
     out = np.empty((n, data.shape[1]))
     if data.dtype == np.uint16:
-        _matvec_f16(indptr, indices, data, F16_TABLE, x, out)
+        _matvec_f16(indptr, indices, data, F16_TABLE, x, out, order)
     else:
-        _matvec_f(indptr, indices, data, _NO_TABLE, x, out)
+        _matvec_f(indptr, indices, data, _NO_TABLE, x, out, order)
     return out
 
 

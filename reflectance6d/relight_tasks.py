@@ -24,7 +24,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ShapeError, StoreError
-from .relight_kernels import matvec, rmatvec_into
+from .relight_kernels import matvec, rmatvec_into, tile_order
 from .store_layout import ViewKey, parse_key
 from .transport import BlockGrid, Transport
 
@@ -267,7 +267,7 @@ def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:
         out = totals.get(gid)
         if out is None:
             out = totals[gid] = np.zeros((n_blocks, y.shape[1]))
-        rmatvec_into(ip, idx, dat, np.ascontiguousarray(y, np.float64), out)
+        rmatvec_into(ip, idx, dat, np.ascontiguousarray(y, np.float64), out, order=_order(source, key, r0, r1))
     return totals
 
 
@@ -285,5 +285,13 @@ def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
         if gid not in means:
             means[gid] = np.ascontiguousarray(grid.block_sums(pattern) / grid.block_areas()[:, None])
         ip, idx, dat = source.rows(key, level, r0, r1)
-        out.append((key, r0, r1, matvec(ip, idx, dat, means[gid])))
+        out.append((key, r0, r1, matvec(ip, idx, dat, means[gid], order=_order(source, key, r0, r1))))
     return out
+
+
+def _order(source, key, r0: int, r1: int):
+    """Tile order of camera pixels [r0, r1) (whole image rows, as planned)."""
+    wc = source.view(key).camera_shape[1]
+    if r0 % wc or r1 % wc:
+        return None
+    return tile_order((r1 - r0) // wc, wc)
