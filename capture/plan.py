@@ -34,6 +34,7 @@ __all__ = [
     "get_method",
     "method_names",
     "check_frames",
+    "resolve_settings",
 ]
 
 
@@ -145,6 +146,18 @@ class CaptureResult:
         }
 
 
+def resolve_settings(method: Method, settings, rig):
+    """The method's settings dataclass (from a dataclass, a dict of its fields or None),
+    with a ``None`` noise threshold filled in from the rig's measured noise:
+    ``threshold_sigmas`` (default 3) × the largest camera's ``noise_sigma()``."""
+    if settings is None or isinstance(settings, dict):
+        settings = method.settings_from_dict(settings)
+    if hasattr(settings, "threshold") and getattr(settings, "threshold") is None and hasattr(rig, "noise_sigma"):
+        k = getattr(settings, "threshold_sigmas", 3.0)
+        settings = dataclasses.replace(settings, threshold=float(k * max(rig.noise_sigma())))
+    return settings
+
+
 def capture(rig, method: str | Method, settings=None, *, progress: Callable[[int, Plan], None] | None = None) -> CaptureResult:
     """Run one method on one rig to completion.
 
@@ -152,12 +165,7 @@ def capture(rig, method: str | Method, settings=None, *, progress: Callable[[int
     progress : called as ``progress(frames_so_far, plan)`` after every frame
     """
     m = get_method(method) if isinstance(method, str) else method
-    if settings is None or isinstance(settings, dict):
-        settings = m.settings_from_dict(settings)
-    if hasattr(settings, "threshold") and getattr(settings, "threshold") is None and hasattr(rig, "noise_sigma"):
-        # noise threshold from the measured sensor noise, the largest over the cameras
-        k = getattr(settings, "threshold_sigmas", 3.0)
-        settings = dataclasses.replace(settings, threshold=float(k * max(rig.noise_sigma())))
+    settings = resolve_settings(m, settings, rig)
     plan = m.plan(rig.projector_shape, rig.camera_shapes, channels=rig.channels, settings=settings)
     acquire_s = 0.0
     while True:

@@ -39,11 +39,11 @@ from reflectance6d.progress import Progress
 from reflectance6d.transport import Transport
 
 from .journal import Journal, PositionJournal, pattern_digest
-from .plan import Method, check_frames, get_method
+from .plan import Method, check_frames, get_method, resolve_settings
 from .run_config import RunConfig
 from .run_session import PositionerMovedError, PositionSpec, RunSession
 
-__all__ = ["FieldSink", "RunReport", "PositionReport", "run_capture", "resolve_settings", "RESUME_TOLERANCE"]
+__all__ = ["FieldSink", "RunReport", "PositionReport", "run_capture", "RESUME_TOLERANCE"]
 
 log = logging.getLogger(__name__)
 
@@ -99,18 +99,6 @@ class RunReport:
         d["frames_acquired"] = self.frames_acquired
         d["frames_replayed"] = self.frames_replayed
         return d
-
-
-def resolve_settings(method: Method, values: dict, rig):
-    """The method's settings dataclass, with a ``None`` noise threshold filled in from
-    the rig's measured noise (``threshold_sigmas`` × the largest camera sigma), as
-    :func:`capture.plan.capture` does. The result is journaled, so a resumed position
-    keeps the threshold it started with."""
-    settings = method.settings_from_dict(values)
-    if hasattr(settings, "threshold") and settings.threshold is None and hasattr(rig, "noise_sigma"):
-        k = getattr(settings, "threshold_sigmas", 3.0)
-        settings = dataclasses.replace(settings, threshold=float(k * max(rig.noise_sigma())))
-    return settings
 
 
 def _settings_from_journal(method: Method, values: dict):
