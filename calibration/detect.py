@@ -36,7 +36,7 @@ class DetectSettings:
     """
 
     min_corners: int = 6
-    subpix_window: int = 0
+    subpix_window: int = 3
     roi: tuple[int, int, int, int] | None = None
 
 

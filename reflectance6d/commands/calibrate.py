@@ -134,7 +134,7 @@ def _projector(args) -> int:
         print("calibrate projector: --board, --out-dir and POSE_DIRS are required (or --write-patterns)", file=sys.stderr)
         return 2
     s = run_projector(args.board, args.pose_dirs, args.projector_size, args.out_dir, camera=args.camera,
-                      lensmodel=args.lensmodel, camera_lensmodel=args.camera_lensmodel, threshold=args.threshold,
+                      lensmodel=args.lensmodel, threshold=args.threshold,
                       window_px=args.window_px, report_dir=args.report_dir, show_progress=not args.quiet)
     print(f"projector: RMS {s['rms_px']['projector']:.3f} px, camera RMS {s['rms_px']['camera']:.3f} px over {s['poses']} poses")
     print(f"  projector intrinsics {[round(v, 3) for v in s['projector_intrinsics']]}")
@@ -244,9 +244,8 @@ def register(subparsers) -> None:
     pr.add_argument("--write-patterns", type=Path, default=None, help="write the patterns to show into this directory and exit")
     pr.add_argument("--board", type=Path, default=None, help="board spec YAML")
     pr.add_argument("--camera", type=Path, default=None,
-                    help="camera .cameramodel: its intrinsics are kept and its world frame is used (default: calibrate the camera too)")
-    pr.add_argument("--lensmodel", default="LENSMODEL_OPENCV4", help="projector lens model (default LENSMODEL_OPENCV4)")
-    pr.add_argument("--camera-lensmodel", default="LENSMODEL_OPENCV8", help="camera lens model when no --camera is given")
+                    help="camera .cameramodel: seeds the camera (intrinsics are re-solved jointly) and gives the world frame")
+    pr.add_argument("--lensmodel", default="LENSMODEL_OPENCV8", help="lens model of camera and projector (mrcal solves one model for both; default LENSMODEL_OPENCV8)")
     pr.add_argument("--threshold", type=float, default=0.02, help="least |pattern − inverse| that decodes a bit (image units, default 0.02)")
     pr.add_argument("--window-px", type=int, default=25, help="half-size of the local homography window (camera px, default 25)")
     _common(pr, out_required=False)

@@ -39,6 +39,7 @@ __all__ = [
     "render_planes",
     "noise_texture",
     "mirror_reflection",
+    "random_board_poses",
 ]
 
 
@@ -107,6 +108,8 @@ class TexturedPlane:
     texture : (Ht, Wt) float reflectance in [0, 1]
     texel_m : size of one texel in metres
     origin_px : texture pixel coordinates (u, v) of the plane-frame origin
+    back_value : None = two-sided; else the value seen from the back (−z side looking
+        towards +z is the front: rays with direction·z > 0 hit the printed face)
     Texture pixel of plane point (x, y): ``(u, v) = (x, y) / texel_m + origin_px``;
     points outside the texture are not part of the plane.
     """
@@ -114,6 +117,7 @@ class TexturedPlane:
     texture: np.ndarray
     texel_m: float
     origin_px: tuple[float, float] = (0.0, 0.0)
+    back_value: float | None = None
 
     def __post_init__(self):
         t = np.asarray(self.texture, np.float32)
@@ -125,7 +129,7 @@ class TexturedPlane:
 def board_plane(board) -> TexturedPlane:
     """The printed image of a ``calibration.boards.BoardSpec`` as a plane in the board frame.
 
-    Black squares reflect 0.05, white 0.9.
+    Black squares reflect 0.05, white 0.9; the back of the board is blank (0.3).
     """
     from calibration.boards import board_image
 
@@ -133,7 +137,7 @@ def board_plane(board) -> TexturedPlane:
     tex = 0.05 + 0.85 * img
     pps, m = board.image.px_per_square, board.image.margin_px
     o = pps + m - 0.5
-    return TexturedPlane(tex, board.square_m / pps, (o, o))
+    return TexturedPlane(tex, board.square_m / pps, (o, o), back_value=0.3)
 
 
 def noise_texture(shape: tuple[int, int], *, rng: np.random.Generator, octaves: int = 5) -> np.ndarray:
@@ -289,7 +293,11 @@ def _shade_planes(o, d, planes):
         closer = inside & (t < best_t)
         if not closer.any():
             continue
-        value[closer] = _bilinear(plane.texture, uv[closer])
+        val = _bilinear(plane.texture, uv[closer])
+        if plane.back_value is not None:
+            back = (d[closer] @ cam_from_plane[:3, 2]) < 0
+            val[back] = plane.back_value
+        value[closer] = val
         best_t = np.where(closer, t, best_t)
     valid = np.isfinite(best_t)
     tt = np.where(valid, best_t, 0.0)
@@ -317,7 +325,7 @@ def _bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def _finish(samples: np.ndarray, imagersize, settings: RenderSettings, rng) -> np.ndarray:
     w, h = (int(v) for v in imagersize)
     ss = settings.supersample
-    img = samples.reshape(h, ss, w, ss).mean(axis=(1, 3))
+    img = samples.reshape(h, ss, w, ss).mean(axis=(1, 3), dtype=np.float64)
     if settings.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), settings.blur_sigma_px)
     if settings.noise_sigma > 0:
@@ -401,13 +409,64 @@ def render_projected(
     ix = np.rint(qp[:, 0]).astype(np.int64)
     iy = np.rint(qp[:, 1]).astype(np.int64)
     lit = front & (ix >= 0) & (ix < wp) & (iy >= 0) & (iy < hp)
-    flat_index = np.where(lit, iy * wp + ix, 0)
+    flat_index = np.where(lit, iy * wp + ix, wp * hp)  # unlit samples read an appended 0
+    ambient_term = np.where(valid, value * settings.ambient, settings.background * settings.ambient).astype(np.float32)
+    gain_term = np.where(valid, value * settings.projector_gain, 0.0).astype(np.float32)
     out = []
     for pat in patterns:
-        p = np.asarray(pat, np.float64)
+        p = np.asarray(pat, np.float32)
         if p.shape[:2] != (hp, wp):
             raise ConfigError(f"pattern has shape {p.shape}, projector is {(hp, wp)}")
-        light = settings.ambient + settings.projector_gain * np.where(lit, p.reshape(-1)[flat_index], 0.0)
-        samples = np.where(valid, value * light, settings.background * settings.ambient)
+        flat = np.append(p.reshape(-1), np.float32(0.0))
+        samples = ambient_term + gain_term * flat[flat_index]
         out.append(_finish(samples, size, settings, rng))
+    return out
+
+
+def random_board_poses(
+    board,
+    model,
+    n: int,
+    *,
+    rng: np.random.Generator,
+    distance_m: tuple[float, float] = (0.4, 0.8),
+    tilt_deg: float = 40.0,
+    roll_deg: float = 20.0,
+    min_visible: float = 0.6,
+    max_tries: int = 10000,
+) -> list[np.ndarray]:
+    """``n`` random cam_from_board (4, 4) poses with the board in view of ``model``.
+
+    The board centre lies on the ray of a uniformly drawn pixel, at a distance drawn from
+    ``distance_m``, facing the camera, tilted up to ``tilt_deg`` about its x and y axes and
+    rolled up to ``roll_deg``; a pose is kept when at least ``min_visible`` of the corners
+    project inside the image.
+    """
+    import mrcal
+    from scipy.spatial.transform import Rotation
+
+    lens, intr, (w, h) = _model_parts(model)
+    obj = board.object_points().reshape(-1, 3)
+    center = 0.5 * (obj.min(axis=0) + obj.max(axis=0))
+    out: list[np.ndarray] = []
+    for _ in range(max_tries):
+        if len(out) == n:
+            break
+        q = np.array([rng.uniform(0, w - 1), rng.uniform(0, h - 1)])
+        v = mrcal.unproject(q, lens, intr, normalize=True)
+        c = v * rng.uniform(*distance_m)
+        ang = np.radians([rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-roll_deg, roll_deg)])
+        R = Rotation.from_rotvec(ang).as_matrix()
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = c - R @ center
+        p = obj @ R.T + T[:3, 3]
+        if np.any(p[:, 2] <= 0.05):
+            continue
+        qq = mrcal.project(p, lens, intr)
+        inside = (qq[:, 0] >= 2) & (qq[:, 0] <= w - 3) & (qq[:, 1] >= 2) & (qq[:, 1] <= h - 3)
+        if inside.mean() >= min_visible:
+            out.append(T)
+    if len(out) < n:
+        raise ConfigError(f"found only {len(out)} of {n} board poses in view; widen distance_m or lower min_visible")
     return out
