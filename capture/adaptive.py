@@ -53,8 +53,9 @@ import scipy.sparse as sp
 from reflectance6d.errors import ConfigError, ShapeError
 from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
 
-from .adaptive_grid import expand_children, pixel_of_single_block, single_pixel_blocks
-from .coloring import color_cliques, lattice_color_cliques, unique_cliques
+from . import adaptive_kernels as K
+from .adaptive_grid import child_maps, pixel_of_single_block, single_pixel_blocks
+from .coloring import greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
 from .plan import Method, Plan, check_frames, register_method
 
 __all__ = ["AdaptiveSettings", "AdaptivePlan", "AdaptivePixel", "AdaptiveHierarchical"]
@@ -107,6 +108,10 @@ class AdaptivePlan(Plan):
         sizes = [h * w for h, w in self.camera_shapes]
         self._row_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self.n_rows = int(self._row_offsets[-1])
+        if max(self.n_rows, self.grids[-1].n_blocks) > np.iinfo(np.int32).max:
+            raise ConfigError(f"{self.n_rows} camera pixels x {self.grids[-1].n_blocks} projector pixels: "
+                              "indices must fit in int32")
+        K.warm_up()  # compiled kernels loaded before the first frame
         # per level: lists of (rows, blocks, values); full-resolution entries separately
         self._stored: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in self.grids]
         self._final: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -119,30 +124,27 @@ class AdaptivePlan(Plan):
         self.capped_pixels = 0
         self.max_clique = 0
         self._done = False
-        self._start_level(0, np.arange(self.n_rows, dtype=np.int64), np.zeros(self.n_rows, np.int64))
+        self._start_level(0, np.arange(self.n_rows + 1, dtype=np.int64), np.zeros(self.n_rows, np.int32))
 
     # -- level set-up ---------------------------------------------------------------
-    def _start_level(self, level: int, rows: np.ndarray, blocks: np.ndarray) -> None:
-        """rows, blocks : candidate pairs for ``level``, sorted by row then block."""
+    def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray) -> None:
+        """Candidates for ``level``: row ``k`` holds ``blocks[indptr[k]:indptr[k + 1]]``
+        (int32, ascending)."""
         t0 = time.perf_counter()
         self.level = level
         grid = self.grids[level]
-        if rows.size == 0:
+        if blocks.size == 0:
             self._done = True
             return
-        counts = np.bincount(rows - rows.min(), minlength=1)
-        self.max_clique = max(self.max_clique, int(counts.max()))
-        clique, member = unique_cliques(rows, blocks)
-        colour = self._color(clique, member, grid)
+        self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
+        cl_indptr, cl_blocks = unique_cliques_csr(indptr, blocks)
+        colour = self._color(cl_indptr, cl_blocks, grid)
         active = np.zeros(grid.n_blocks, bool)
         active[blocks] = True
         colour[~active] = -1
         n_colours = int(colour.max()) + 1
-        pair_colour = colour[blocks]
-        order = np.argsort(pair_colour, kind="stable")
-        self._rows = rows[order]
-        self._blocks = blocks[order]
-        self._bounds = np.searchsorted(pair_colour[order], np.arange(n_colours + 1))
+        # one bucket of (row, block) pairs per colour (= frame), rows ascending in each
+        self._rows, self._blocks, self._bounds = K.bucket_by_colour(indptr, blocks, colour, n_colours)
         self._colour = colour.astype(np.int32)
         self._block_of_pixel = grid.block_of_pixel().astype(np.int32)
         self._single = single_pixel_blocks(grid)
@@ -152,18 +154,19 @@ class AdaptivePlan(Plan):
         self._build_prediction(level)
         self.level_compute_s.append(time.perf_counter() - t0)
 
-    def _color(self, clique, member, grid) -> np.ndarray:
+    def _color(self, cl_indptr, cl_blocks, grid) -> np.ndarray:
         how = self.settings.coloring
         if how == "greedy":
-            return color_cliques(clique, member, grid.n_blocks)[0].copy()
-        lat = lattice_color_cliques(clique, member, grid.grid_shape)
-        if how == "lattice" or clique.size == 0:
-            return lat[0].copy()
+            return greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks)[0]
+        lat = lattice_color_csr(cl_indptr, cl_blocks, grid.grid_shape)
+        if how == "lattice" or cl_blocks.size == 0:
+            return lat[0]
         # the largest clique is a lower bound: a lattice that reaches it is optimal
-        if lat[1] <= int(np.bincount(clique).max()):
-            return lat[0].copy()
-        greedy = color_cliques(clique, member, grid.n_blocks)
-        return (lat if lat[1] <= greedy[1] else greedy)[0].copy()
+        if lat[1] <= int(np.diff(cl_indptr).max()):
+            return lat[0]
+        # the greedy colouring is only of use with fewer colours than the lattice's
+        greedy = greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, limit=lat[1] - 1)
+        return lat[0] if greedy is None else greedy[0]
 
     def _build_prediction(self, level: int) -> None:
         """Sparse matrices of the entries stored at coarser levels (for subtract_stored)."""
@@ -174,8 +177,8 @@ class AdaptivePlan(Plan):
         for lv in range(level):
             parts = self._stored[lv]
             if parts:
-                r = np.concatenate([p[0] for p in parts])
-                b = np.concatenate([p[1] for p in parts])
+                r = np.concatenate([p[0] for p in parts]).astype(np.int64)
+                b = np.concatenate([p[1] for p in parts]).astype(np.int64)
                 v = np.concatenate([p[2] for p in parts])
                 rows.append(r)
                 cols.append(b + offsets[-1])
@@ -211,6 +214,8 @@ class AdaptivePlan(Plan):
         self._classify(rows, blocks, vals)
         self.frames_observed += 1
         self._frame_in_level += 1
+        if self._frame_in_level == 1 < self.n_colours and self.level + 1 < len(self.grids):
+            tie_order(self.grids[self.level + 1].n_blocks)  # cached for the level change
         if self._frame_in_level == self.n_colours:
             self._finish_level()
         self.last_observe_s = time.perf_counter() - t0
@@ -260,22 +265,23 @@ class AdaptivePlan(Plan):
         b = np.concatenate([q[1] for q in self._requests])
         v = np.concatenate([q[2] for q in self._requests])
         self._requests = []
-        which, child = expand_children(b, self.grids[level], self.grids[level + 1])
-        n_child = np.bincount(which, minlength=r.size)
-        keep = self._within_bounds(r, v.max(axis=1), n_child)
-        if not keep.all():
-            stop = ~keep
-            self.capped_pixels += int(np.unique(r[stop]).size)
-            if self.hierarchical:
-                self._stored[level].append((r[stop], b[stop], v[stop]))
-            else:
-                self.culled_entries += int(stop.sum())
-                self.culled_energy += v[stop].sum(axis=0)
-            sel = keep[which]
-            which, child = which[sel], child[sel]
-        crow = r[which]
-        order = np.lexsort((child, crow))
-        self._start_level(level + 1, crow[order], child[order])
+        gx, fgx, cy0, ny, cx0, nx = child_maps(self.grids[level], self.grids[level + 1])
+        n_child = K.child_counts(b, gx, ny, nx)
+        per_row = np.bincount(r, weights=n_child, minlength=self.n_rows)
+        if per_row.max() > self.settings.max_candidates or per_row.sum() > self.settings.max_pairs:
+            keep = self._within_bounds(r, v.max(axis=1), n_child)
+            if not keep.all():
+                stop = ~keep
+                self.capped_pixels += int(np.unique(r[stop]).size)
+                if self.hierarchical:
+                    self._stored[level].append((r[stop], b[stop], v[stop]))
+                else:
+                    self.culled_entries += int(stop.sum())
+                    self.culled_energy += v[stop].sum(axis=0)
+                r, b = r[keep], b[keep]
+        # the children of every kept request, grouped by row, ascending in each
+        indptr, child = K.expand_group(r, b, gx, fgx, cy0, ny, cx0, nx, self.n_rows)
+        self._start_level(level + 1, indptr, child)
 
     def _within_bounds(self, rows, strength, n_child) -> np.ndarray:
         """(n,) bool: which requested blocks may be subdivided within the bounds.

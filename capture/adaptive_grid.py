@@ -12,7 +12,7 @@ import numpy as np
 
 from reflectance6d.transport import BlockGrid
 
-__all__ = ["expand_children", "single_pixel_blocks", "pixel_of_single_block"]
+__all__ = ["expand_children", "child_maps", "single_pixel_blocks", "pixel_of_single_block"]
 
 
 def expand_children(parents: np.ndarray, coarse: BlockGrid, fine: BlockGrid) -> tuple[np.ndarray, np.ndarray]:
@@ -44,6 +44,18 @@ def expand_children(parents: np.ndarray, coarse: BlockGrid, fine: BlockGrid) -> 
     child = np.concatenate(childs)
     o = np.argsort(which, kind="stable")
     return which[o], child[o]
+
+
+def child_maps(coarse: BlockGrid, fine: BlockGrid) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`capture.adaptive_kernels.expand_group` needs to find children:
+    (coarse gx, fine gx, first child row of each coarse block row, its number of child
+    rows, first child column of each coarse block column, its number of child columns)."""
+    y0 = np.searchsorted(fine.y_edges, coarse.y_edges[:-1])
+    y1 = np.searchsorted(fine.y_edges, coarse.y_edges[1:])
+    x0 = np.searchsorted(fine.x_edges, coarse.x_edges[:-1])
+    x1 = np.searchsorted(fine.x_edges, coarse.x_edges[1:])
+    return int(coarse.grid_shape[1]), int(fine.grid_shape[1]), y0.astype(np.int64), (y1 - y0).astype(np.int64), \
+        x0.astype(np.int64), (x1 - x0).astype(np.int64)
 
 
 def single_pixel_blocks(grid: BlockGrid) -> np.ndarray:

@@ -8,22 +8,34 @@ by many blocks — so the graph is kept as its cliques (an incidence list of
 
 - identical candidate sets are merged first (many neighbouring pixels share one);
 - the colouring is the sequential greedy colouring in a fixed priority order (blocks
-  with the most conflicts first), computed in parallel rounds (Jones–Plassmann): a
-  block is coloured once it has the highest priority among the uncoloured members of
-  every clique it belongs to, with the smallest colour no member of those cliques
-  uses. Each round is a handful of vectorised passes over the incidences, and the
-  result equals the sequential greedy colouring in that order, so it is deterministic.
+  with the most conflicts first, ties by a fixed hash): each block gets the smallest
+  colour no member of its cliques has. It runs as one compiled pass over the
+  incidences (:func:`capture.adaptive_kernels.greedy_color`) and is deterministic.
 
 Memory is linear in the number of incidences plus one bit per (clique, colour).
+
+The ``*_csr`` functions are the planner's entry points: cliques as ``(indptr, members)``
+(clique ``q`` is ``members[indptr[q]:indptr[q + 1]]``), which saves the conversions.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
 from reflectance6d.errors import ShapeError
 
-__all__ = ["unique_cliques", "color_cliques", "lattice_color_cliques"]
+from . import adaptive_kernels as K
+
+__all__ = [
+    "unique_cliques",
+    "color_cliques",
+    "lattice_color_cliques",
+    "unique_cliques_csr",
+    "greedy_color_csr",
+    "lattice_color_csr",
+]
 
 _M1 = np.uint64(0x9E3779B97F4A7C15)
 _M2 = np.uint64(0xBF58476D1CE4E5B9)
@@ -37,6 +49,33 @@ def _mix(x: np.ndarray, salt: int) -> np.ndarray:
         z = (z ^ (z >> np.uint64(30))) * _M2
         z = (z ^ (z >> np.uint64(27))) * _M3
         return z ^ (z >> np.uint64(31))
+
+
+@lru_cache(maxsize=2)
+def tie_order(n_blocks: int) -> np.ndarray:
+    """(n_blocks,) int32: blocks by ascending fixed hash (ties by index), the greedy's
+    tie-break order. Cached (the planner asks for the next level's while it observes)."""
+    o = np.argsort(_mix(np.arange(n_blocks, dtype=np.uint64), 7), kind="stable").astype(np.int32)
+    o.setflags(write=False)
+    return o
+
+
+def _owner_indptr(owner: np.ndarray) -> np.ndarray:
+    """CSR offsets of the runs of equal values in a sorted owner array."""
+    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    return np.r_[starts, owner.size].astype(np.int64)
+
+
+def _members(block: np.ndarray) -> np.ndarray:
+    """Block indices as the kernels' int32 (int64 only where they do not fit)."""
+    if block.size and (block.min() < np.iinfo(np.int32).min or block.max() > np.iinfo(np.int32).max):
+        return block
+    return block.astype(np.int32)
+
+
+def _incidences(indptr: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    clique = np.repeat(np.arange(indptr.size - 1, dtype=np.int64), np.diff(indptr))
+    return clique, np.asarray(members, np.int64)
 
 
 def unique_cliques(owner: np.ndarray, member: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,22 +95,33 @@ def unique_cliques(owner: np.ndarray, member: np.ndarray) -> tuple[np.ndarray, n
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     if np.any(np.diff(owner) < 0):
         raise ShapeError("owner must be sorted ascending")
-    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    sizes = np.diff(np.r_[starts, owner.size])
-    h1 = np.add.reduceat(_mix(member, 1), starts)
-    h2 = np.add.reduceat(_mix(member, 2), starts)
-    keep = sizes >= 2
-    if not keep.any():
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    starts, sizes, h1, h2 = starts[keep], sizes[keep], h1[keep], h2[keep]
-    key = np.stack([sizes.astype(np.uint64), h1, h2], axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
+    return _incidences(*unique_cliques_csr(_owner_indptr(owner), _members(member)))
+
+
+def unique_cliques_csr(indptr: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`unique_cliques` on owners given as CSR ``(indptr, members)``.
+
+    returns (clique indptr, members) of the distinct sets with at least two members,
+    in order of first appearance.
+    """
+    indptr = np.asarray(indptr, np.int64)
+    sizes = np.diff(indptr)
+    cand = np.flatnonzero(sizes >= 2)
+    if cand.size == 0:
+        return np.zeros(1, np.int64), np.zeros(0, members.dtype)
+    h1, h2 = K.row_hashes(indptr, members)
+    s, a, b = sizes[cand], h1[cand], h2[cand]
+    o = np.argsort(a, kind="stable")
+    a_o, s_o, b_o = a[o], s[o], b[o]
+    new = np.r_[True, a_o[1:] != a_o[:-1]]
+    clash = ~new[1:] & ((s_o[1:] != s_o[:-1]) | (b_o[1:] != b_o[:-1]))
+    if clash.any():  # equal first hash, different sets: compare all three keys
+        key = np.stack([s.astype(np.uint64), a, b], axis=1)
+        _, first = np.unique(key, axis=0, return_index=True)
+    else:  # runs of equal first hash are the distinct sets; o is stable: o[run start] is the first
+        first = o[new]
     first = np.sort(first)
-    s, n = starts[first], sizes[first]
-    clique = np.repeat(np.arange(first.size, dtype=np.int64), n)
-    offs = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-    block = member[np.repeat(s, n) + offs]
-    return clique, block
+    return K.gather_segments(indptr, members, cand[first])
 
 
 def color_cliques(
@@ -89,69 +139,50 @@ def color_cliques(
     """
     clique = np.asarray(clique, np.int64)
     block = np.asarray(block, np.int64)
-    colour = np.zeros(n_blocks, np.int64)
     if clique.size == 0:
+        return np.zeros(n_blocks, np.int64), 1 if n_blocks else 0
+    return greedy_color_csr(_owner_indptr(clique), _members(block), n_blocks, order=order, fixed=fixed)
+
+
+def greedy_color_csr(
+    indptr: np.ndarray, members: np.ndarray, n_blocks: int, *, order: str = "degree", fixed: np.ndarray | None = None,
+    limit: int | None = None,
+) -> tuple[np.ndarray, int] | None:
+    """:func:`color_cliques` on cliques given as CSR ``(indptr, members)``.
+
+    limit : give up (return None) as soon as the colouring needs more than ``limit``
+        colours, e.g. when only a colouring with at most ``limit`` colours is of use
+    """
+    indptr = np.asarray(indptr, np.int64)
+    colour = np.zeros(n_blocks, np.int64)
+    if members.size == 0:
         return colour, 1 if n_blocks else 0
-    if block.min() < 0 or block.max() >= n_blocks:
-        raise ShapeError(f"block index out of range [0, {n_blocks}): {block.min()}..{block.max()}")
-    n_cliques = int(clique.max()) + 1
-    sizes = np.bincount(clique, minlength=n_cliques)
-    # priority: most conflicts first (upper bound of degree), ties by a fixed hash
-    degree = np.bincount(block, weights=(sizes[clique] - 1).astype(np.float64), minlength=n_blocks)
-    tie = _mix(np.arange(n_blocks, dtype=np.uint64), 7)
-    if order == "degree":
-        rank = np.lexsort((tie, -degree))
-    elif order == "index":
-        rank = np.arange(n_blocks)
-    elif order == "hash":
-        rank = np.argsort(tie, kind="stable")
-    else:
+    if members.min() < 0 or members.max() >= n_blocks:
+        raise ShapeError(f"block index out of range [0, {n_blocks}): {members.min()}..{members.max()}")
+    if order not in ("degree", "index", "hash"):
         raise ValueError(f"order={order!r} is not 'degree', 'index' or 'hash'")
-    prio = np.empty(n_blocks, np.int64)
-    prio[rank] = np.arange(n_blocks, 0, -1)
-    in_clique = np.zeros(n_blocks, bool)
-    in_clique[block] = True
-    colour[in_clique] = -1
-    full = np.uint64(0xFFFFFFFFFFFFFFFF)
+    degree, inside = K.clique_degrees(indptr, members, n_blocks)
+    colour[inside] = -1
+    max_colours = int(min(degree.max() + 1, n_blocks)) + 1
     if fixed is not None:
         fixed = np.asarray(fixed, np.int64)
         colour = np.where(fixed >= 0, fixed, colour)
-        max_colours = int(min(degree.max() + 1, n_blocks)) + 1 + max(int(fixed.max()), 0)
-    else:
-        max_colours = int(min(degree.max() + 1, n_blocks)) + 1
+        max_colours += 1 + max(int(fixed.max()), 0)
     words = (max_colours + 63) // 64
-    used = np.zeros((n_cliques, words), np.uint64)
-    pre = colour[block] >= 0
-    if pre.any():
-        cq, cc = clique[pre], colour[block[pre]]
-        np.bitwise_or.at(used, (cq, cc // 64), np.left_shift(np.uint64(1), (cc % 64).astype(np.uint64)))
-    q, b = clique[~pre], block[~pre]
-    while q.size:
-        starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
-        p = prio[b]
-        cmax = np.maximum.reduceat(p, starts)
-        seg = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, q.size]))
-        is_max = p == cmax[seg]
-        blocked = np.zeros(n_blocks, bool)
-        blocked[b[~is_max]] = True
-        sel = np.flatnonzero(is_max & ~blocked[b])
-        bs, qs = b[sel], q[sel]
-        o = np.argsort(bs, kind="stable")
-        bs, qs = bs[o], qs[o]
-        bstart = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
-        forb = np.bitwise_or.reduceat(used[qs], bstart, axis=0)
-        wfree = np.argmax(forb != full, axis=1)
-        x = forb[np.arange(forb.shape[0]), wfree]
-        with np.errstate(over="ignore"):
-            low = ~x & (x + np.uint64(1))
-        bit = np.round(np.log2(low.astype(np.float64))).astype(np.int64)
-        c = wfree * 64 + bit
-        ready = bs[bstart]
-        colour[ready] = c
-        cb = np.repeat(c, np.diff(np.r_[bstart, bs.size]))
-        used[qs, cb // 64] |= np.left_shift(np.uint64(1), (cb % 64).astype(np.uint64))
-        keep = colour[b] < 0
-        q, b = q[keep], b[keep]
+    todo = colour < 0
+    if order == "index":
+        seq = np.flatnonzero(todo).astype(np.int32)
+    else:
+        t = tie_order(n_blocks)
+        seq = t[todo[t]]
+        if order == "degree":  # most conflicts first, then the hash order (a stable sort)
+            top = int(degree.max())
+            if top <= 4 * seq.size + 1024:
+                seq = K.counting_order_desc(seq, degree, top)
+            else:
+                seq = seq[np.argsort(-degree[seq], kind="stable")]
+    if not K.greedy_color(indptr, members, n_blocks, seq, colour, words, np.iinfo(np.int64).max if limit is None else limit):
+        return None
     return colour, int(colour.max()) + 1
 
 
@@ -169,36 +200,41 @@ def lattice_color_cliques(
     clique = np.asarray(clique, np.int64)
     block = np.asarray(block, np.int64)
     gy, gx = (int(v) for v in grid_shape)
-    n_blocks = gy * gx
     if clique.size == 0:
+        return np.zeros(gy * gx, np.int64), 1 if gy * gx else 0
+    return lattice_color_csr(_owner_indptr(clique), _members(block), grid_shape, repair_order=repair_order)
+
+
+def lattice_color_csr(
+    indptr: np.ndarray, members: np.ndarray, grid_shape: tuple[int, int], *, repair_order: str = "degree"
+) -> tuple[np.ndarray, int]:
+    """:func:`lattice_color_cliques` on cliques given as CSR ``(indptr, members)``."""
+    gy, gx = (int(v) for v in grid_shape)
+    n_blocks = gy * gx
+    if members.size == 0:
         return np.zeros(n_blocks, np.int64), 1 if n_blocks else 0
-    starts = np.flatnonzero(np.r_[True, clique[1:] != clique[:-1]])
-    by, bx = block // gx, block % gx
-    ey = np.maximum.reduceat(by, starts) - np.minimum.reduceat(by, starts) + 1
-    ex = np.maximum.reduceat(bx, starts) - np.minimum.reduceat(bx, starts) + 1
+    indptr = np.asarray(indptr, np.int64)
+    ey, ex = K.clique_extents(indptr, members, gx)
     # periods covering 99 % of the cliques; the rest is repaired
     py = int(min(np.quantile(ey, 0.99, method="higher"), gy))
     px = int(min(np.quantile(ex, 0.99, method="higher"), gx))
-    yy, xx = np.divmod(np.arange(n_blocks), gx)
-    colour = (yy % py) * px + (xx % px)
+    colour = ((np.arange(gy, dtype=np.int64) % py)[:, None] * px + (np.arange(gx, dtype=np.int64) % px)[None, :]).ravel()
     # clique members sharing a colour: keep the first, re-colour the others
-    key = clique * (py * px) + colour[block]
-    o = np.argsort(key, kind="stable")
-    dup = np.zeros(block.size, bool)
-    dup[o[1:]] = key[o[1:]] == key[o[:-1]]
-    fixed = colour.copy()
-    fixed[block[dup]] = -1
+    dup = K.lattice_duplicates(indptr, members, colour, py * px)
+    inside = np.zeros(n_blocks, bool)
+    inside[members] = True
+    inside = np.flatnonzero(inside)
     if not dup.any():
-        used = np.zeros(py * px, bool)
-        used[colour[np.unique(block)]] = True
-        return _compact(colour, np.unique(block)), int(used.sum())
-    colour, _ = color_cliques(clique, block, n_blocks, order=repair_order, fixed=fixed)
-    return _compact(colour, np.unique(block)), int(np.unique(colour[np.unique(block)]).size)
+        return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside], minlength=py * px)))
+    fixed = colour.copy()
+    fixed[members[dup]] = -1
+    colour, _ = greedy_color_csr(indptr, members, n_blocks, order=repair_order, fixed=fixed)
+    return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside])))
 
 
 def _compact(colour: np.ndarray, members: np.ndarray) -> np.ndarray:
     """Renumber the colours used by ``members`` as 0..k-1 (others map to 0 or their rank)."""
-    used = np.unique(colour[members])
+    used = np.flatnonzero(np.bincount(colour[members]))
     remap = np.zeros(int(colour.max()) + 1, np.int64)
     remap[used] = np.arange(used.size)
     return remap[colour]
