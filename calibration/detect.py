@@ -36,7 +36,7 @@ class DetectSettings:
     """
 
     min_corners: int = 6
-    subpix_window: int = 3
+    subpix_window: int = 0
     roi: tuple[int, int, int, int] | None = None
 
 
@@ -87,17 +87,24 @@ def _detect_chessboard(gray: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, 
     if not ok:
         return np.zeros((0, 2)), np.zeros(0, int)
     c = corners.reshape(H, W, 2).astype(np.float64)
-    # 180° ambiguity: the square diagonally outside corner (0, 0) is black on our boards.
-    probe = c[0, 0] - 0.5 * (c[0, 1] - c[0, 0]) - 0.5 * (c[1, 0] - c[0, 0])
-    probe_other = c[-1, -1] + 0.5 * (c[-1, -1] - c[-1, -2]) + 0.5 * (c[-1, -1] - c[-2, -1])
+    # OpenCV's corner order is not canonical: keep the orderings with the board's handedness
+    # (x then y turn clockwise in the image, as printed) and pick the one whose corner (0, 0)
+    # has the black top-left square diagonally outside it.
 
     def sample(p):
-        x = int(np.clip(round(p[0]), 0, gray.shape[1] - 1))
-        y = int(np.clip(round(p[1]), 0, gray.shape[0] - 1))
-        return float(gray[y, x])
+        x = int(np.clip(round(p[0]), 1, gray.shape[1] - 2))
+        y = int(np.clip(round(p[1]), 1, gray.shape[0] - 2))
+        return float(gray[y - 1 : y + 2, x - 1 : x + 2].mean())
 
-    if (W % 2 == H % 2) and sample(probe) > sample(probe_other):
-        c = c[::-1, ::-1]
+    best, best_val = c, np.inf
+    for cand in (c, c[::-1, ::-1], c[::-1, :], c[:, ::-1]):
+        ex, ey = cand[0, 1] - cand[0, 0], cand[1, 0] - cand[0, 0]
+        if ex[0] * ey[1] - ex[1] * ey[0] <= 0:
+            continue
+        v = sample(cand[0, 0] - 0.5 * ex - 0.5 * ey)
+        if v < best_val:
+            best, best_val = cand, v
+    c = np.ascontiguousarray(best)
     return c.reshape(-1, 2), np.arange(W * H)
 
 
