@@ -9,7 +9,7 @@ Modules, one job each:
 - :mod:`.methods` — the capture methods ``cs-romp`` and ``cs-precomputed``
 """
 
-from .batched import RecoveredRows, SolverSpec, make_executor, recover_rows
+from .batched import RecoveredRows, SolverSpec, executor_spec, recover_rows
 from .methods import CSPrecomputed, CSPrecomputedSettings, CSRomp, CSRompSettings
 from .patterns import BernoulliEnsemble, MultilineLayout, bernoulli_signs
 from .romp import Sensing, precomputed_batch, romp_batch
@@ -24,7 +24,7 @@ __all__ = [
     "SolverSpec",
     "RecoveredRows",
     "recover_rows",
-    "make_executor",
+    "executor_spec",
     "CSRomp",
     "CSRompSettings",
     "CSPrecomputed",

@@ -3,14 +3,15 @@
 The rows of a transport (camera pixels) are independent problems, so a capture's
 measurements are cut into blocks of rows and every block is one task:
 
-- ``"serial"`` runs the blocks in this process (no start-up cost, for small jobs);
-- ``"process"`` uses a :class:`~concurrent.futures.ProcessPoolExecutor` (forkserver
-  start method) with one BLAS thread per worker, so ``workers`` processes keep as
-  many cores busy;
-- a Dask scheduler address (``"tcp://host:8786"``, or ``"dask:"`` + address, or
-  ``"dask"`` for a local in-process cluster) uses a ``distributed.Client``'s
-  ``get_executor()``;
-- any object with the ``Executor.submit`` interface can be passed in directly.
+- executors come from :func:`reflectance6d.executors.open_executor` specs:
+  ``"serial"`` runs the blocks in this process (no start-up cost, for small jobs),
+  ``"processes:N"`` a :class:`~concurrent.futures.ProcessPoolExecutor` (forkserver),
+  ``"dask-local:N"`` a local Dask cluster, ``"dask:tcp://host:8786"`` a running
+  Dask scheduler through ``Client.get_executor()``; ``"auto"`` picks serial for a
+  single block and processes otherwise;
+- any object with the ``Executor.submit`` interface can be passed in directly;
+- outside a serial executor every task limits BLAS to one thread (threadpoolctl),
+  so N workers keep N cores busy without oversubscription.
 
 A task carries its block of measurements and, for Bernoulli sensing, only the
 ensemble's seed and size: each worker rebuilds (and caches) the sensing matrix, so
@@ -25,16 +26,18 @@ with each finished block as a :class:`~reflectance6d.transport.SparseTransport` 
 
 from __future__ import annotations
 
+import contextlib
 import functools
-import multiprocessing
 import os
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+import time
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from reflectance6d.errors import ConfigError, ShapeError
+from reflectance6d.executors import SerialExecutor, executor_workers, open_executor
 from reflectance6d.progress import Progress
 from reflectance6d.transport import SparseTransport
 
@@ -46,8 +49,7 @@ __all__ = [
     "SolverSpec",
     "RecoveredRows",
     "recover_rows",
-    "make_executor",
-    "SerialExecutor",
+    "executor_spec",
 ]
 
 
@@ -116,6 +118,8 @@ class _Solved:
     norm: np.ndarray  # (rows,) float64
     hit_cap: np.ndarray  # (rows,) bool
     initial_size: np.ndarray  # (rows,) int32 (0 for "romp")
+    cpu_s: float = 0.0  # CPU seconds the task took in its worker
+    wall_s: float = 0.0  # wall seconds the task took in its worker
 
 
 @functools.lru_cache(maxsize=4)
@@ -130,13 +134,18 @@ def _sensing(s: BernoulliEnsemble | np.ndarray) -> Sensing:
 
 
 def _solve_task(task: _Task) -> _Solved:
-    """Worker entry point: solve one block of rows."""
+    """Worker entry point: solve one block of rows (timed in the worker)."""
+    cpu0, wall0 = time.process_time(), time.perf_counter()
     if task.blas_threads is not None:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=task.blas_threads, user_api="blas"):
-            return _solve_block(task)
-    return _solve_block(task)
+            out = _solve_block(task)
+    else:
+        out = _solve_block(task)
+    out.cpu_s = time.process_time() - cpu0
+    out.wall_s = time.perf_counter() - wall0
+    return out
 
 
 def _solve_block(task: _Task) -> _Solved:
@@ -198,40 +207,17 @@ def _to_csr(indices: np.ndarray, values: np.ndarray, n_cols: int) -> SparseTrans
 # --------------------------------------------------------------------------- executors
 
 
-class SerialExecutor(Executor):
-    """Runs every task at once in the calling thread (an :class:`Executor` for small jobs)."""
+def executor_spec(executor: str, workers: int, n_blocks: int) -> str:
+    """Resolve ``"auto"``: serial for a single block, else ``processes:workers``.
 
-    def submit(self, fn, /, *args, **kwargs):
-        f: Future = Future()
-        try:
-            f.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-            f.set_exception(exc)
-        return f
-
-
-def make_executor(kind: str, workers: int = 0) -> tuple[Executor, Callable[[], None], int | None]:
-    """An executor for ``kind`` → (executor, close, BLAS threads per task).
-
-    kind : "serial", "process", "dask" (local in-process cluster), "dask:ADDRESS" or
-        a scheduler address "tcp://…" / "tls://…"
-    workers : processes for "process" (0 = all cores)
+    Other strings are :mod:`reflectance6d.executors` specs ("serial", "threads[:N]",
+    "processes[:N]", "dask-local[:N]", "dask:ADDRESS") and pass through.
     """
-    if kind == "serial":
-        return SerialExecutor(), lambda: None, None
-    if kind == "process":
-        n = workers or os.cpu_count() or 1
-        ex = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("forkserver"))
-        return ex, lambda: ex.shutdown(wait=True, cancel_futures=True), 1
-    if kind == "dask" or kind.startswith(("dask:", "tcp://", "tls://", "inproc://", "ucx://")):
-        from distributed import Client
-
-        address = kind[len("dask:") :] if kind.startswith("dask:") else (None if kind == "dask" else kind)
-        client = Client(address) if address else Client(processes=False, n_workers=1, threads_per_worker=max(1, workers or 1))
-        return client.get_executor(), client.close, 1
-    raise ConfigError(
-        f"executor={kind!r}; expected 'serial', 'process', 'dask', 'dask:ADDRESS' or a scheduler address 'tcp://HOST:PORT'"
-    )
+    if executor != "auto":
+        return executor
+    if n_blocks <= 1:
+        return "serial"
+    return f"processes:{workers}" if workers else "processes"
 
 
 # --------------------------------------------------------------------------- driver
@@ -244,6 +230,9 @@ class RecoveredRows:
     matrix : SparseTransport (n_rows, n_cols), float32 values
     residual : (n_rows,) ‖y − Φ t‖ over all channels; norm : (n_rows,) ‖y‖
     hit_cap : (n_rows,) bool; initial_size : (n_rows,) initial support sizes
+    diagnostics : blocks, worker_cpu_s (CPU seconds summed over the tasks — on a
+        shared machine, this over the number of cores estimates the wall time on
+        dedicated cores), worker_wall_s
     """
 
     matrix: SparseTransport
@@ -275,7 +264,10 @@ def recover_rows(
     sensing : the Bernoulli ensemble (rebuilt from its seed in the workers) or an
         explicit (m, n) sensing matrix
     h, v : (n_rows, n_h), (n_rows, n_v) strip responses for "precomputed"
-    executor : an Executor, or a kind for :func:`make_executor`
+    executor : an Executor (e.g. a Dask client's ``get_executor()``; BLAS is limited
+        to one thread per task unless it is a serial one), or a spec string:
+        "auto" (see :func:`executor_spec`) or one of :mod:`reflectance6d.executors`
+    workers : processes for "auto" (0 = all cores)
     block_rows : rows per task
     """
     y = np.asarray(y)
@@ -305,12 +297,16 @@ def recover_rows(
     n_rows = y.shape[0]
     starts = list(range(0, n_rows, block_rows))
     if isinstance(executor, str):
-        kind = executor
-        if kind == "auto":
-            kind = "serial" if len(starts) <= 1 else "process"
-        ex, close, blas = make_executor(kind, workers)
+        ctx = open_executor(executor_spec(executor, workers, len(starts)), preload=["capture.cs.batched"])
     else:
-        ex, close, blas = executor, (lambda: None), 1
+        ctx = contextlib.nullcontext(executor)
+    with ctx as ex:
+        blas = None if isinstance(ex, SerialExecutor) else 1
+        return _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols, on_block, progress, label)
+
+
+def _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols, on_block, progress, label) -> RecoveredRows:
+    n_rows = y.shape[0]
     y32 = y.astype(np.float32, copy=False)
 
     def task(s: int) -> _Task:
@@ -327,7 +323,7 @@ def recover_rows(
     bar = Progress(label, total=n_rows, enabled=progress)
     done_rows = 0
     next_emit = 0
-    window = 2 * max(1, workers or os.cpu_count() or 1) + 1
+    window = 2 * executor_workers(ex) + 1
     try:
         pending: dict[int, Future] = {}
         queue = list(starts)
@@ -350,7 +346,6 @@ def recover_rows(
                 next_emit += 1
     finally:
         bar.close()
-        close()
     C = y.shape[2]
     matrix = _concat_rows(pieces, n_cols, C) if pieces else SparseTransport.empty((0, n_cols), C)
     parts = [solved[s] for s in starts]
@@ -358,12 +353,17 @@ def recover_rows(
     norm = np.concatenate([p.norm for p in parts]) if parts else np.zeros(0)
     hit_cap = np.concatenate([p.hit_cap for p in parts]) if parts else np.zeros(0, bool)
     init = np.concatenate([p.initial_size for p in parts]) if parts else np.zeros(0, np.int32)
-    return RecoveredRows(matrix, residual, norm, hit_cap, init)
+    diag = {
+        "blocks": len(parts),
+        "worker_cpu_s": float(sum(p.cpu_s for p in parts)),
+        "worker_wall_s": float(sum(p.wall_s for p in parts)),
+    }
+    return RecoveredRows(matrix, residual, norm, hit_cap, init, diag)
 
 
 def _strip_arrays(s: _Solved) -> _Solved:
     """Keep only the per-row diagnostics of a block once its CSR piece exists."""
-    return _Solved(s.start, s.indices[:, :0], s.values[:, :0], s.residual, s.norm, s.hit_cap, s.initial_size)
+    return _Solved(s.start, s.indices[:, :0], s.values[:, :0], s.residual, s.norm, s.hit_cap, s.initial_size, s.cpu_s, s.wall_s)
 
 
 def _concat_rows(pieces: list[SparseTransport], n_cols: int, channels: int) -> SparseTransport:

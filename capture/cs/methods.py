@@ -94,8 +94,9 @@ class CSRompSettings(_Common):
     nonnegative : constrain the transport to be ≥ 0
     threshold : noise threshold in linear units (None = threshold_sigmas · rig σ)
     drop_tol : relative remainder below which a new column counts as collinear
-    executor : "auto" (serial for one block, else processes), "serial", "process",
-        "dask", "dask:ADDRESS" or "tcp://HOST:PORT"; workers : processes (0 = cores)
+    executor : "auto" (serial for one block of rows, else ``processes:workers``) or a
+        :mod:`reflectance6d.executors` spec ("serial", "threads:N", "processes:N",
+        "dask-local:N", "dask:tcp://HOST:PORT"); workers : processes for "auto" (0 = cores)
     block_rows : camera rows per task; batch_rows : rows per vectorised batch
     progress : show a progress line while recovering
     """

@@ -7,9 +7,8 @@ so its lit camera pixels (the binarised image) are split between the strips:
 - ``assign="kmeans"`` (the seed): the lit pixels of an image are clustered into ``z``
   groups by k-means, and the groups are matched to the strips in order. The
   clustering is one-dimensional, along the camera direction in which the strips
-  advance (the principal direction of the track of the images' lit-pixel
-  centroids, which move with the image index): 2-D k-means on long parallel bands
-  tends to cut them crosswise instead. Pixels where two groups touch
+  advance (the shift that aligns the lit masks of consecutive images): 2-D k-means
+  on long parallel bands tends to cut them crosswise instead. Pixels where two groups touch
   (8-neighbours with different labels) may belong to either strip and count as
   candidates of all the image's strips.
 - ``assign="candidates"``: every lit pixel is a candidate of all ``z`` strips; the
@@ -92,11 +91,13 @@ def strip_responses(
         return out
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     lit_pix = [np.flatnonzero(lit[k]) for k in range(n_img)]
-    axis = _advance_direction(lit_pix, (hc, wc))
+    hp, wp = layout.projector_shape
+    radius = int(np.ceil(2 * layout.width * max(hc / hp, wc / wp))) + 2  # a strip's width in the camera, twice
+    axis = _advance_direction(lit_pix, (hc, wc), radius)
     for k, pix in enumerate(lit_pix):
         strips = layout.strips_of_image(direction, k)
         cl = _cluster(pix, len(strips), (hc, wc), axis, rng)
-        if cl is None:  # too few pixels or no separation: candidates of all strips
+        if cl is None:  # too few pixels or no separate bands: candidates of all strips
             for s in strips:
                 out[pix, s] = imgs[k, pix]
             continue
@@ -113,28 +114,38 @@ def strip_responses(
     return out
 
 
-def _advance_direction(lit_pix: list[np.ndarray], shape) -> np.ndarray:
+def _advance_direction(lit_pix: list[np.ndarray], shape, radius: int) -> np.ndarray:
     """Unit camera direction (dy, dx) in which the strips advance as the image index grows.
 
-    Every image lights its strips ``k, k + G, …``, so the centroid of its lit pixels
-    moves with ``k`` in the direction the strips advance: the principal direction of
-    the centroid track, signed so that the centroids advance with ``k``.
+    Image ``k + 1`` lights the strips next to those of image ``k``, so its lit mask is
+    image ``k``'s shifted by one strip: the shift that best aligns consecutive masks
+    (the peak of their cross-correlation within ``radius`` camera pixels, computed
+    by FFT) is the advance per strip. The shifts of all consecutive pairs are summed,
+    weighted by their peaks. (Their lit-pixel centroids are no guide: when a strip of
+    one group leaves the view, the centroid jumps backwards.)
     """
-    wc = shape[1]
-    ks, cents = [], []
-    for k, pix in enumerate(lit_pix):
-        if pix.size:
-            ks.append(k)
-            cents.append(np.stack(np.divmod(pix, wc), axis=1).mean(axis=0))
-    if len(cents) < 2:
-        return np.array([1.0, 0.0])
-    c = np.asarray(cents)
-    c0 = c - c.mean(axis=0)
-    _, _, vt = np.linalg.svd(c0, full_matrices=False)
-    d = vt[0]
-    if np.dot(c0 @ d, np.asarray(ks, np.float64) - np.mean(ks)) < 0:
-        d = -d
-    return d
+    hc, wc = shape
+    ph, pw = hc + radius, wc + radius
+    dy, dx = np.meshgrid(np.arange(-radius, radius + 1), np.arange(-radius, radius + 1), indexing="ij")
+    window = (dy != 0) | (dx != 0)
+    total = np.zeros(2)
+    prev = None
+    for pix in lit_pix:
+        mask = np.zeros((hc, wc))
+        mask.flat[pix] = 1.0
+        spec = np.fft.rfft2(mask, s=(ph, pw))
+        if prev is not None and pix.size:
+            corr = np.fft.irfft2(np.conj(prev) * spec, s=(ph, pw))  # corr[s] = Σ prev(p) · mask(p + s)
+            win = corr[dy % ph, dx % pw] * window
+            i = np.unravel_index(np.argmax(win), win.shape)
+            if win[i] > 0:
+                total += win[i] * np.array([dy[i], dx[i]], np.float64)
+        prev = spec if pix.size else None
+    n = np.linalg.norm(total)
+    return total / n if n > 0 else np.array([1.0, 0.0])
+
+
+_MIN_GAP = 1.5  # camera pixels along the advance direction between two bands
 
 
 def _cluster(pix: np.ndarray, z: int, shape, axis: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray] | None:
@@ -143,7 +154,9 @@ def _cluster(pix: np.ndarray, z: int, shape, axis: np.ndarray, rng) -> tuple[np.
     k-means of the pixels' positions along the advance direction ``axis`` into z
     groups, numbered in ascending order along it (strip order). returns
     (labels (N,) in 0..z−1, touching (N,) bool) or None when there are too few
-    pixels or a group came out empty. ``touching`` marks pixels with an 8-neighbour
+    pixels, a group came out empty, or two groups are not separated by a gap of
+    ``_MIN_GAP`` camera pixels along the axis (one band cut in two: a strip of the
+    image is out of view or hidden, and which one is left is ambiguous). ``touching`` marks pixels with an 8-neighbour
     in another group: where two bands meet a pixel may belong to either strip.
     """
     from scipy.cluster.vq import kmeans2
@@ -160,6 +173,12 @@ def _cluster(pix: np.ndarray, z: int, shape, axis: np.ndarray, rng) -> tuple[np.
         return None
     rank = np.argsort(np.argsort(centroids[:, 0]))
     labels = rank[labels]
+    # groups must be separate bands: a gap along the axis between neighbours in order
+    # (one visible band split in two by k-means has none — then the image is ambiguous)
+    lo = np.array([t[labels == c].min() for c in range(z)])
+    hi = np.array([t[labels == c].max() for c in range(z)])
+    if np.any(lo[1:] - hi[:-1] < _MIN_GAP):
+        return None
     lab = np.full((hc + 2, wc + 2), -1, np.int64)  # padded label image
     lab[py + 1, px + 1] = labels
     touching = np.zeros(pix.size, bool)

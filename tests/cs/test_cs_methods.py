@@ -123,7 +123,7 @@ def test_executors_give_identical_results(direct):
     spec = SolverSpec(b=3, iterations=3, batch_rows=16)
     ref = recover_rows(y, e, spec, executor="serial", block_rows=50)
     blocks = []
-    for kind in ("process", "dask"):
+    for kind in ("processes:2", "dask-local:2"):
         got = recover_rows(
             y, e, spec, executor=kind, workers=2, block_rows=50,
             on_block=lambda s, t, m: blocks.append((s, t, m.nnz)),
