@@ -63,7 +63,7 @@ class SceneSpec:
 
     name : reference scene name (or a label for transport files)
     projector, camera : (H, W) resolutions (None = the scene file's own); camera applies
-        to every camera (the mirror array's single camera)
+        to every camera, and to every view (tile) of a mirror array
     positions : at most this many camera positions of a moving rig (None = all)
     transport_files : paths of transport ``.npz`` files (one per view) instead of a
         simulated scene
@@ -153,9 +153,9 @@ def _quick_cases() -> list[Case]:
         Case("adaptive-hierarchical", {}),
         Case("adaptive-hierarchical", {"threshold_sigmas": 10.0}),
         Case("adaptive-hierarchical", {}, "single-exposure"),
+        Case("cs-romp", {}),  # the method's default: 128 Bernoulli patterns, b = 10, 5 iterations
         Case("cs-romp", {"patterns": 64}),
-        Case("cs-romp", {"patterns": 128}),
-        Case("cs-precomputed", {"patterns": 64}),
+        Case("cs-precomputed", {}),  # the method's default: 64 multiline images + 64 patterns, b = 5
         Case("cs-precomputed", {"patterns": 128}),
     ]
 
@@ -174,8 +174,9 @@ def _full_cases() -> list[Case]:
     ]
 
 
-_QUICK_CAMERA = {"mirror-array": (48, 48), "array": (16, 20)}
-_FULL_CAMERA = {"mirror-array": (64, 64), "array": (24, 32)}
+# the mirror array's camera is given per view (a tile); 16 views
+_QUICK_CAMERA = {"mirror-array": (12, 12), "array": (16, 20)}
+_FULL_CAMERA = {"mirror-array": (16, 16), "array": (24, 32)}
 
 
 def _select(names: Sequence[str] | None, known: Sequence[str], what: str) -> list[str]:
@@ -202,7 +203,8 @@ def _cases_for(cases: list[Case], methods: Sequence[str] | None) -> tuple[Case, 
 
 def quick_grid(*, scenes: Sequence[str] | None = None, methods: Sequence[str] | None = None,
                projector: tuple[int, int] = (24, 24), camera: tuple[int, int] = (24, 32)) -> Grid:
-    """The reduced grid: 24×24 projector, 24×32 cameras, two positions of a moving rig."""
+    """The reduced grid: 24×24 projector, 24×32 cameras (the mirror array's 16 views
+    12×12 each, the array's four cameras 16×20), two positions of a moving rig."""
     names = _select(scenes, REFERENCE_SCENES, "scene")
     specs = tuple(
         SceneSpec(n, projector=projector, camera=_QUICK_CAMERA.get(n, camera), positions=2) for n in names
@@ -212,7 +214,8 @@ def quick_grid(*, scenes: Sequence[str] | None = None, methods: Sequence[str] | 
 
 def full_grid(*, scenes: Sequence[str] | None = None, methods: Sequence[str] | None = None,
               projector: tuple[int, int] = (32, 32), camera: tuple[int, int] = (32, 40)) -> Grid:
-    """The full grid: 32×32 projector, 32×40 cameras, every position, more settings,
+    """The full grid: 32×32 projector, 32×40 cameras (mirror-array views 16×16, the
+    scene's own), every position, more settings,
     and a Fig. 9 sweep from 8×8 to 128×128 on two scenes."""
     names = _select(scenes, REFERENCE_SCENES, "scene")
     specs = tuple(SceneSpec(n, projector=projector, camera=_FULL_CAMERA.get(n, camera)) for n in names)

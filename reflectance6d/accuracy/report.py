@@ -153,7 +153,7 @@ def _scene_table(recs) -> str:
         if not r.ok:
             rows.append(f"| {r.method} | {r.label} | **failed** |" + " – |" * (n_cols - 4) + f" {_md(r.error)} |")
             continue
-        notes = "; ".join(_md(_short(w)) for w in r.warnings)
+        notes = _notes(r.warnings)
         rows.append(
             f"| {r.method} | {r.label} | {r.frames} | "
             + " | ".join(fmt_time(r.capture_s.get(k, math.nan)) for k in rates)
@@ -162,6 +162,18 @@ def _scene_table(recs) -> str:
             f"{fmt_err(r.area)} | {notes} |"
         )
     return "\n".join(rows)
+
+
+def _notes(warnings_: Sequence[str]) -> str:
+    """Warnings grouped by category: ``3× SamplingWarning: first message…``."""
+    groups: dict[str, list[str]] = {}
+    for w in warnings_:
+        cat = str(w).split(":", 1)[0]
+        groups.setdefault(cat, []).append(str(w))
+    parts = []
+    for cat, ws in groups.items():
+        parts.append(_md(_short(ws[0]) if len(ws) == 1 else f"{len(ws)}× {_short(ws[0])}"))
+    return "; ".join(parts)
 
 
 def _short(text: str, limit: int = 140) -> str:

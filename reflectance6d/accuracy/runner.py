@@ -67,6 +67,8 @@ class Record:
     dual: float = math.nan
     area: float = math.nan
     wall_s: float = 0.0
+    estimated_s: float = math.nan  # the runner's estimate before the case ran
+    resolved_settings: dict = field(default_factory=dict)  # every field, thresholds as used
 
     @property
     def ok(self) -> bool:
@@ -134,19 +136,26 @@ def estimated_frames(case: Case, rigset: RigSet) -> float:
         return 2 * int(s.get("patterns", 128 if case.method == "cs-romp" else 64)) + (64 if case.method == "cs-precomputed" else 0)
     # adaptive: between the conflict-free count and brute force
     free = 4 * math.log(max(hp * wp, 2), 4) + 1
-    return min(hp * wp * 1.2, 4 * free)
+    return min(hp * wp * 1.2, 8 * free)
 
 
 def estimate_case_s(case: Case, rigset: RigSet, frame_s: float) -> float:
-    """Expected seconds of one case (captures of every position + scoring)."""
+    """Expected seconds of one case (captures of every position, storing and scoring).
+
+    A cost model for the ETA only, its constants fitted to quick-grid runs on 2 cores:
+    acquisition ≈ 0.5 × frames × the probed per-frame time (the probe lights a dense
+    random pattern, most method patterns are cheaper); planning ≈ 0.3 × acquisition;
+    compressive-sensing recovery ≈ 5e-6 s per camera row and pattern; storing and
+    scoring ≈ 0.1 s per position plus 0.05 s per view.
+    """
     frames = estimated_frames(case, rigset)
     n = len(rigset.positions)
     rows = sum(h * w for h, w in rigset.camera_shapes)
-    compute = 0.3 * frames * frame_s
+    acquire = 0.5 * frames * frame_s
+    compute = 0.3 * acquire
     if case.method.startswith("cs-"):
-        patterns = frames / 2
-        compute = 3e-5 * rows * patterns * max(1.0, rigset.channels / 1.5)
-    return n * (frames * frame_s + compute) + 0.2 * n
+        compute = 5e-6 * rows * (frames / 2)
+    return n * (acquire + compute + 0.1 + 0.05 * rigset.n_views)
 
 
 def run_case(rigset: RigSet, case: Case, *, seed: int = 0, test_patterns: int = 8, store: bool = True,
@@ -176,6 +185,7 @@ def run_case(rigset: RigSet, case: Case, *, seed: int = 0, test_patterns: int = 
                 if text not in rec.warnings:
                     rec.warnings.append(text)
             results.append(res)
+        rec.resolved_settings = dict(results[0].settings)
         rec.frames = int(sum(r.frames for r in results))
         rec.acquire_s = float(sum(r.acquire_s for r in results))
         rec.compute_s = float(sum(r.compute_s for r in results))
@@ -229,6 +239,7 @@ def run_grid(grid: Grid, *, store: bool = True, progress: bool = True, log: Call
             bar.note(note, force=True)
             rec, img = run_case(rs, c, seed=grid.seed, test_patterns=grid.test_patterns, store=store,
                                 progress=lambda s, note=note: bar.note(f"{note} · {s}"))
+            rec.estimated_s = estimates[(spec.name, i)]
             records.append(rec)
             if img is not None:
                 images[(spec.name, len(records) - 1)] = img
