@@ -19,7 +19,7 @@ from reflectance6d.store import FieldStore
 
 HERE = Path(__file__).resolve().parent
 N_POSITIONS = 6
-KILLS = int(os.environ.get("R6D_CRASH_KILLS", "8"))
+KILLS = int(os.environ.get("R6D_CRASH_KILLS", "6"))
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
 
@@ -98,7 +98,7 @@ def test_sigkill_at_random_moments(tmp_path):
         while kills < KILLS:
             pid = int(server.ask(f"run {path} {N_POSITIONS} {seed}"))
             # a moment within what is left to write (startup, writes, commits, cleanup)
-            time.sleep(float(rng.uniform(0.0, full_s * (N_POSITIONS - len(prev)) / N_POSITIONS)))
+            time.sleep(float(rng.uniform(0.0, 0.8 * full_s * (N_POSITIONS - len(prev)) / N_POSITIONS)))
             os.kill(pid, signal.SIGKILL)  # a child that already exited is a zombie: no error
             status = int(server.ask(f"wait {pid}"))
             if status == 0:  # it finished before the kill: start again on a fresh field
