@@ -234,17 +234,27 @@ def _pixel_rays(lensmodel, intrinsics, imagersize, ss):
 # -- tracing --------------------------------------------------------------------------
 
 
+def _dot3(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise a · v for a (N, 3) or (3,) and a fixed v (3,) (fast, no BLAS on strided views)."""
+    if a.ndim == 1:
+        return np.float64(a @ v)
+    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
+
+
 def _hit_plane(o, d, cam_from_plane):
-    """Ray parameter t (N,) and plane coordinates (N, 2) of rays o + t d, o (N|1, 3), d (N, 3)."""
+    """Ray parameter t (N,) and plane coordinates (N, 2) of rays o + t d, o (N, 3) or (3,), d (N, 3)."""
     R, t0 = cam_from_plane[:3, :3], cam_from_plane[:3, 3]
     n = R[:, 2]
-    denom = d @ n
+    denom = _dot3(d, n)
+    num = float(t0 @ n) - _dot3(o, n)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = ((t0 - o) @ n) / denom
+        t = num / denom
     t = np.where((np.abs(denom) > 1e-12) & (t > 1e-9), t, np.inf)
     tt = np.where(np.isfinite(t), t, 0.0)
-    x = o + tt[:, None] * d
-    xy = (x - t0) @ R[:, :2]
+    rel = o - t0
+    xy = np.empty((d.shape[0], 2))
+    for c in range(2):
+        xy[:, c] = _dot3(rel, R[:, c]) + tt * _dot3(d, R[:, c])
     return t, xy
 
 
@@ -254,26 +264,28 @@ def _trace(o, d, planes, mirrors):
     Returns hit points in the camera frame (N, 3), texture value (N,) and validity (N,).
     """
     n = d.shape[0]
-    o = np.broadcast_to(o, (n, 3))
+    o = np.asarray(o, np.float64)
     # mirrors first: a mirror closer than every plane reflects the ray
     t_mirror = np.full(n, np.inf)
     refl_n = np.zeros((n, 3))
     for m in mirrors:
-        denom = d @ m.normal
+        denom = _dot3(d, m.normal)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((m.center - o) @ m.normal) / denom
+            t = (float(m.center @ m.normal) - _dot3(o, m.normal)) / denom
         front = (denom < -1e-12) & (t > 1e-9)
         tt = np.where(front, t, 0.0)
-        x = o + tt[:, None] * d - m.center
+        rel = o - m.center
         v_axis = np.cross(m.normal, m.u_axis)
-        inside = front & (np.abs(x @ m.u_axis) <= m.size[0] / 2) & (np.abs(x @ v_axis) <= m.size[1] / 2)
+        xu = _dot3(rel, m.u_axis) + tt * _dot3(d, m.u_axis)
+        xv = _dot3(rel, v_axis) + tt * _dot3(d, v_axis)
+        inside = front & (np.abs(xu) <= m.size[0] / 2) & (np.abs(xv) <= m.size[1] / 2)
         closer = inside & (t < t_mirror)
         t_mirror = np.where(closer, t, t_mirror)
         refl_n[closer] = m.normal
     value, point, valid, t_plane = _shade_planes(o, d, planes)
     bounce = np.isfinite(t_mirror) & (t_mirror < t_plane)
     if bounce.any():
-        ob = o[bounce] + t_mirror[bounce, None] * d[bounce]
+        ob = np.broadcast_to(o, d.shape)[bounce] + t_mirror[bounce, None] * d[bounce]
         nb = refl_n[bounce]
         db = d[bounce] - 2.0 * np.sum(d[bounce] * nb, axis=1, keepdims=True) * nb
         v2, p2, ok2, _ = _shade_planes(ob, db, planes)
@@ -295,7 +307,7 @@ def _shade_planes(o, d, planes):
             continue
         val = _bilinear(plane.texture, uv[closer])
         if plane.back_value is not None:
-            back = (d[closer] @ cam_from_plane[:3, 2]) < 0
+            back = _dot3(d[closer], cam_from_plane[:3, 2]) < 0
             val[back] = plane.back_value
         value[closer] = val
         best_t = np.where(closer, t, best_t)
