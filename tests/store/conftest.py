@@ -15,11 +15,6 @@ def views():
     return synthetic_views(6, CAMERA, PROJECTOR, nnz_per_pixel=20, coarse_fraction=0.3, coarse_level=2, rng=7)
 
 
-@pytest.fixture(scope="session")
-def flat_views():
-    return synthetic_views(3, CAMERA, PROJECTOR, nnz_per_pixel=15, rng=11)
-
-
 def assert_transport_equal(a, b, *, dtype=None):
     """Bit-identical levels (values compared after casting ``a`` to ``dtype``)."""
     assert a.camera_shape == b.camera_shape and a.projector_shape == b.projector_shape

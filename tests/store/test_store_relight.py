@@ -50,7 +50,6 @@ def test_float16_store_relights_like_its_values(tmp_path, views):
     s.write_position(0, views[:2])
     rng = np.random.default_rng(2)
     lights = {ViewKey(0, v): rng.uniform(0, 1, views[v].camera_shape) for v in range(2)}
-    as16 = [views[v].levels for v in range(2)]
     ref16 = 0
     for v in range(2):
         t = s.read_view((0, v))  # float16 values, widened exactly to float32
@@ -59,7 +58,6 @@ def test_float16_store_relights_like_its_values(tmp_path, views):
     assert _rel(got, ref16) < 1e-12
     ref32 = sum(views[v].dual(lights[ViewKey(0, v)]) for v in range(2))
     assert _rel(got, ref32) < 2e-3  # float16 keeps ~3 digits
-    assert as16  # the float32 originals were not modified
 
 
 def test_primal_store_equals_memory(stored, views):
