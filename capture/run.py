@@ -224,6 +224,9 @@ def _capture_position(session: RunSession, pos: PositionSpec, number: int, metho
         "acquire_s": acquire_s, "compute_s": plan.compute_s, "replayed_frames": replayed,
         "run": cfg.name, "run_digest": digest, "reading": reading,
     }
+    rig_meta = session.rig_metadata()
+    if rig_meta is not None:  # a devices rig: devices, control reports, latency, sync counters
+        meta["rig"] = rig_meta
     try:
         session.confirm(pos, prepared)
     except PositionerMovedError:
@@ -251,7 +254,9 @@ def run_capture(
         field to commit positions to (existing positions are skipped). ``meta`` holds
         ``run`` and ``run_digest``; the sink must refuse a field of another run.
     resume : require something to resume (a journal or committed positions)
-    session : a prepared :class:`RunSession` (default: built from ``cfg``)
+    session : a prepared :class:`RunSession` (default: built from ``cfg``, and closed
+        at the end: positioner and devices, also on errors and KeyboardInterrupt; a
+        session passed in is closed by the caller)
     """
     t0 = time.perf_counter()
     digest = cfg.digest()
@@ -264,6 +269,7 @@ def run_capture(
             raise ConfigError(f"--resume: nothing to resume for run {cfg.name!r}: neither the field "
                               f"{str(cfg.output.field)!r} nor the journal {str(cfg.output.journal)!r} exists")
         session.check_targets()  # before anything is created or moved
+        session.open_devices()  # a devices rig: opened once per run (closed by session.close)
         meta = {"run": cfg.name, "run_digest": digest, "rig": session.describe(), "method": cfg.method.name}
         sink = open_sink(session.projector_shape, session.channels, meta)
         journal = Journal.open(cfg.output.journal, digest, cfg.journal)

@@ -4,7 +4,7 @@
 
     name: gantry-demo
     rig:                       # what produces the images
-      kind: scene              # scene (a simulated scene) | transports (.npz files)
+      kind: scene              # scene (a simulated scene) | transports (.npz files) | devices (a real rig)
       scene: gantry            # scene kind: reference name or YAML path
       projector: [16, 16]      #   optional: rescale the projector / cameras (H, W)
       camera: [16, 20]
@@ -12,6 +12,7 @@
       overrides: {}            #   top-level scene keys replaced (e.g. sensor)
       # files: [a.npz, b.npz]  # transports kind: one transport file per view
       # layout: stations       #   stations: file k is position k | array: one position, one view per file
+      # config: ../rigs/lab-genicam.yaml   # devices kind: a rig config (rig.devices.config), the only key
     positioner:                # moving cameras only (scene kinds gantry / robot)
       kind: simulated          # simulated | ur | gantry
       # the ur / gantry kinds take the driver settings here (host or port, workspace, ...)
@@ -22,7 +23,7 @@
       name: brute-force
       settings: {threshold: 0.0}
     hdr:
-      exposures_s: [1.0]       # scene rigs: the HDR bracket (overrides the scene's)
+      exposures_s: [1.0]       # the HDR bracket: replaces the scene's, or the rig config's exposures_s
     output:
       field: out/gantry.r6d    # the Zarr field store
       journal: null            # default: <field>.journal
@@ -33,12 +34,18 @@
     relight:                   # after the capture: images relit from the field
       - {kind: area-light, positions: all, output: out/gantry-area.png}
 
-Paths: inputs (scene files, transport files) are relative to the YAML file's folder;
+A ``devices`` rig is opened once per run with :func:`rig.devices.config.open_rig` and
+closed at its end; with no positioner it is one position whose views are its cameras (a
+fixed camera or camera array); with a ``ur`` or ``gantry`` positioner the cameras move,
+one position per ``positions.stations`` target.
+
+Paths: inputs (scene files, transport files, rig configs) are relative to the YAML file's folder;
 outputs (``output.*``, ``relight[*].output``) are relative to the working directory.
 Every unknown key raises :class:`ConfigError` naming its path and the allowed keys.
 
 The *run digest* covers what decides the frames (rig, positioner kind, positions,
-method and settings, HDR); the journal and the field store carry it, and a run
+method and settings, HDR; for a ``devices`` rig the content of its rig config file and
+of the response curves it names); the journal and the field store carry it, and a run
 whose digest differs refuses to resume into them.
 """
 
@@ -106,6 +113,11 @@ class _Section:
 
 @dataclass(frozen=True)
 class RigConfig:
+    """kind : scene | transports | devices. For ``devices``: ``config`` is the rig config
+    path, ``devices`` the parsed :class:`rig.devices.config.RigConfig` (as in the file;
+    the session applies ``run.hdr``), ``config_digest`` the content digest of the file
+    and of the response curves it names (read once, when the run file is parsed)."""
+
     kind: str
     scene: str | None = None
     projector: tuple[int, int] | None = None
@@ -115,6 +127,9 @@ class RigConfig:
     files: tuple[Path, ...] = ()
     layout: str = "stations"
     base_dir: Path = Path(".")
+    config: Path | None = None
+    devices: Any = None
+    config_digest: str | None = None
 
     def scene_ref(self) -> str:
         """The scene name, or its path resolved against the YAML folder."""
@@ -187,10 +202,13 @@ class RunConfig:
                 for chunk in iter(lambda: f.read(1 << 20), b""):
                     h.update(chunk)
             files.append(h.hexdigest())
+        rig = {"kind": self.rig.kind, "scene": self.rig.scene, "projector": self.rig.projector,
+               "camera": self.rig.camera, "ideal": self.rig.ideal, "overrides": self.rig.overrides,
+               "files": files, "layout": self.rig.layout}
+        if self.rig.kind == "devices":  # the other kinds' digests stay as they were
+            rig["config"] = self.rig.config_digest
         doc = {
-            "rig": {"kind": self.rig.kind, "scene": self.rig.scene, "projector": self.rig.projector,
-                    "camera": self.rig.camera, "ideal": self.rig.ideal, "overrides": self.rig.overrides,
-                    "files": files, "layout": self.rig.layout},
+            "rig": rig,
             "positioner": self.positioner.kind,
             "stations": stations,
             "method": {"name": self.method.name, "settings": self.method.settings},
@@ -198,6 +216,47 @@ class RunConfig:
         }
         text = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.blake2b(text.encode(), digest_size=12).hexdigest()
+
+
+def _blake(data: bytes) -> str:
+    return hashlib.blake2b(data, digest_size=12).hexdigest()
+
+
+def _parse_devices_rig(r: "_Section", base_dir: Path) -> RigConfig:
+    """``rig: {kind: devices, config: RIG.yaml}``: the rig config is read and validated now."""
+    for k, owner in (("scene", "scene"), ("projector", "scene"), ("camera", "scene"), ("overrides", "scene"),
+                     ("ideal", "scene"), ("files", "transports"), ("layout", "transports")):
+        if r.get(k) is not None:
+            raise ConfigError(f"run.rig.{k} belongs to kind {owner!r}, not 'devices' (a real rig's devices, shapes "
+                              "and exposures come from its rig config run.rig.config; the HDR bracket from run.hdr)")
+    c = r.get("config")
+    if not isinstance(c, str) or not c:
+        raise ConfigError(f"run.rig.config={c!r} must be the path of a rig config YAML (see datasets/rigs/) "
+                          "for kind 'devices'")
+    p = Path(os.path.expanduser(c))
+    p = p if p.is_absolute() else base_dir / p
+    if not p.is_file():
+        raise ConfigError(f"run.rig.config: {c!r} does not exist (looked for {str(p)!r})")
+    p = p.resolve()
+    from rig.devices.config import parse_rig_config
+
+    raw = p.read_bytes()
+    try:
+        doc = yaml.safe_load(raw.decode("utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"run.rig.config: {str(p)!r} is not valid YAML: {exc}") from exc
+    try:
+        devices = parse_rig_config(doc, path=p)
+    except ConfigError as exc:
+        raise ConfigError(f"run.rig.config: {exc}") from exc
+    # the content decides the frames (device settings, exposures, output scale, and the
+    # response curves that linearise them); its path does not
+    parts = {"file": _blake(raw), "responses": []}
+    for sec in (devices.projector, *devices.cameras):
+        resp = sec.get("response")
+        parts["responses"].append(None if resp is None else _blake(Path(resp).read_bytes()))
+    digest = _blake(json.dumps(parts, sort_keys=True).encode())
+    return RigConfig("devices", base_dir=base_dir, config=p, devices=devices, config_digest=digest)
 
 
 def _number_list(v, path: str, width: int | None = None) -> list[float]:
@@ -242,9 +301,17 @@ def parse_run_config(data: Any, *, base_dir: Path = Path("."), source: Path | No
     if not isinstance(name, str) or not name:
         raise ConfigError(f"run.name={name!r} must be a non-empty string")
 
-    r = _Section(top.get("rig"), "run.rig", ("kind", "scene", "projector", "camera", "ideal", "overrides", "files", "layout"), ("kind",))
-    kind = r.choice("kind", ("scene", "transports"), "scene")
-    if kind == "scene":
+    r = _Section(top.get("rig"), "run.rig",
+                 ("kind", "scene", "projector", "camera", "ideal", "overrides", "files", "layout", "config"), ("kind",))
+    kind = r.get("kind", "scene")
+    if kind not in ("scene", "transports", "devices"):
+        raise ConfigError(f"run.rig.kind={kind!r}; expected one of ['scene', 'transports'] (simulated) "
+                          "or 'devices' (a real rig named by run.rig.config)")
+    if kind != "devices" and r.get("config") is not None:
+        raise ConfigError(f"run.rig.config belongs to kind 'devices', not {kind!r}")
+    if kind == "devices":
+        rig = _parse_devices_rig(r, base_dir)
+    elif kind == "scene":
         if not isinstance(r.get("scene"), str):
             raise ConfigError("run.rig.scene must name a scene (reference name or YAML path) for kind 'scene'")
         if r.get("files") is not None:

@@ -16,6 +16,15 @@ Rig kinds:
   ``gantry`` positioner this is hardware in the loop: real motion, simulated images.
 - ``transports``: transport ``.npz`` files replayed as a rig (layout ``stations``: one
   position per file; ``array``: one position, one view per file).
+- ``devices``: a real projector and cameras named by a rig config
+  (:mod:`rig.devices.config`). :meth:`RunSession.open_devices` opens them once per run
+  with :func:`rig.devices.config.open_rig` (``run.hdr.exposures_s`` replaces the rig
+  config's bracket); :meth:`RunSession.close` closes them. Without a positioner the run
+  is one position whose views are the rig's cameras (a fixed camera or a camera array);
+  with a ``ur`` or ``gantry`` positioner the cameras move, one position per station, and
+  the black bracket is measured again at every position. The calibration record of a
+  position is empty (a rig config holds none) apart from the positioner's reading, and
+  ``rig.metadata()`` goes into each position's capture metadata.
 """
 
 from __future__ import annotations
@@ -61,7 +70,11 @@ class RunSession:
         self.positioner = None
         self.scene = None
         self._transports = None
-        if cfg.rig.kind == "scene":
+        self.rig = None  # the opened RealRig of a devices run
+        if cfg.rig.kind == "devices":
+            self.projector_shape = self.channels = None  # known once the devices are open
+            self.positions = self._devices_positions()
+        elif cfg.rig.kind == "scene":
             from rig.sim.scene import load_scene
 
             overrides = dict(cfg.rig.overrides)
@@ -89,6 +102,28 @@ class RunSession:
                 raise ConfigError(f"run.positioner.kind {cfg.positioner.kind!r} needs run.positions.stations")
 
     # -- positions ------------------------------------------------------------------
+    def _devices_positions(self) -> list[PositionSpec]:
+        cfg = self.cfg
+        kind, st = cfg.positioner.kind, cfg.stations
+        if kind == "simulated":
+            raise ConfigError("run.positioner.kind 'simulated' needs a scene rig with a gantry or robot camera; a "
+                              "devices rig takes 'none' (fixed cameras) or a real positioner ('ur', 'gantry')")
+        if isinstance(st, str):
+            raise ConfigError(f"run.positions.stations={st!r}: a devices rig has no scene; list the targets")
+        if kind == "none":
+            if st is not None:
+                raise ConfigError("run.positions: a devices rig without a positioner is one position (its cameras "
+                                  "are the views); remove run.positions or add a 'ur' or 'gantry' positioner")
+            return [PositionSpec(0)]
+        if st is None:
+            raise ConfigError(f"run.positioner.kind {kind!r} needs run.positions (stations or grid)")
+        width = 6 if kind == "ur" else 3
+        if st.shape[1] != width:
+            raise ConfigError(f"run.positions: a {kind!r} positioner takes targets of {width} numbers "
+                              f"({'[x, y, z, rx, ry, rz] TCP poses' if kind == 'ur' else '[x, y, z] axes'}), "
+                              f"got {st.shape[1]}")
+        return [PositionSpec(k, np.asarray(t, np.float64)) for k, t in enumerate(st)]
+
     def _explicit_stations(self, n: int) -> np.ndarray | None:
         st = self.cfg.stations
         if st is None or isinstance(st, str):
@@ -127,9 +162,51 @@ class RunSession:
         d = {"rig_kind": self.cfg.rig.kind, "positioner": self.cfg.positioner.kind, "positions": len(self.positions)}
         if self.scene is not None:
             d.update({"scene": self.scene.name, "scene_rig": self.scene.rig_kind, "effects": sorted(self.scene.effects)})
+        if self.cfg.rig.kind == "devices":
+            d.update({"rig_config": str(self.cfg.rig.config), "rig_name": self.cfg.rig.devices.name})
+            if self.rig is not None:
+                d["devices"] = self.rig.metadata()
         return d
 
+    def rig_metadata(self) -> dict | None:
+        """``rig.metadata()`` of an open devices rig (devices, control reports, latency,
+        synchronisation counters since the rig was opened); None for simulated rigs."""
+        return None if self.rig is None else self.rig.metadata()
+
     # -- hardware -------------------------------------------------------------------
+    def devices_config(self):
+        """The rig config a devices run opens: the file's, with ``run.hdr.exposures_s``
+        (if given) as its HDR bracket."""
+        import dataclasses
+
+        dev = self.cfg.rig.devices
+        if "exposures_s" in self.cfg.hdr:
+            dev = dataclasses.replace(dev, exposures_s=tuple(float(t) for t in self.cfg.hdr["exposures_s"]))
+        return dev
+
+    def open_devices(self) -> None:
+        """Open the projector and cameras of a devices rig (no-op for other kinds, or when
+        open). Called once per run, before the field or the journal is created."""
+        if self.cfg.rig.kind != "devices" or self.rig is not None:
+            return
+        from rig.devices.config import open_rig
+
+        dev = self.devices_config()
+        try:
+            rig = open_rig(dev)  # closes what it opened if a later device fails
+        except ConfigError as exc:
+            if "exposures_s" in self.cfg.hdr:
+                raise ConfigError(
+                    f"run.hdr.exposures_s={list(dev.exposures_s)} replaces exposures_s="
+                    f"{list(self.cfg.rig.devices.exposures_s)} of the rig config {str(self.cfg.rig.config)!r}, and "
+                    f"its devices cannot take it: {exc}") from exc
+            raise ConfigError(f"run.rig.config {str(self.cfg.rig.config)!r}: {exc}") from exc
+        self.rig = rig
+        self.projector_shape = tuple(int(v) for v in rig.projector_shape)
+        self.channels = int(rig.channels)
+        log.info("rig %s opened from %s: projector %s, cameras %s, exposures %s s", dev.name, self.cfg.rig.config,
+                 list(self.projector_shape), [list(s) for s in rig.camera_shapes], list(dev.exposures_s))
+
     def connect(self) -> None:
         """Open the positioner (no-op for fixed rigs)."""
         if not self.moving or self.positioner is not None:
@@ -153,9 +230,16 @@ class RunSession:
         log.info("positioner %s connected", kind)
 
     def close(self) -> None:
+        """Close the positioner and the devices (both, even if one fails)."""
         p, self.positioner = self.positioner, None
-        if p is not None:
-            p.close()
+        r, self.rig = self.rig, None
+        try:
+            if p is not None:
+                p.close()
+        finally:
+            if r is not None:
+                r.close()
+                log.info("rig %s closed", self.cfg.rig.devices.name)
 
     def __enter__(self):
         return self
@@ -211,7 +295,12 @@ class RunSession:
         if pos.target is not None:
             self.connect()
             reading = np.asarray(self.positioner.move_to(pos.target), np.float64)
-        if self._transports is not None:
+        if self.cfg.rig.kind == "devices":
+            self.open_devices()
+            if pos.target is not None:
+                self.rig.remeasure_black()  # a moved camera sees other ambient light
+            rig, cal = self.rig, {}  # a rig config holds no calibration
+        elif self._transports is not None:
             from rig.sim.transport_rig import rig_from_transports
 
             ts = self._transports if self.cfg.rig.layout == "array" else [self._transports[pos.index]]

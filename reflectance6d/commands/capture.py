@@ -7,7 +7,10 @@ to ``output.log``. A plain re-run of the same file resumes an interrupted run;
 ``--resume`` does the same but fails when there is nothing to resume. Once every
 position is committed, the ``relight`` entries are rendered (area lights). A file
 with a ``runs:`` list runs each of them in order (see
-:func:`capture.run_config.load_run_configs`).
+:func:`capture.run_config.load_run_configs`). A run whose rig is ``kind: devices``
+captures with the real projector and cameras of its rig config
+(:mod:`rig.devices.config`), opened once per run and closed at its end, also on an
+error or Ctrl-C.
 
 Exit codes: 0 done; 2 a configuration, device, safety or journal error (the message
 says why; the journal is intact and a re-run resumes); 130 interrupted.
@@ -30,7 +33,8 @@ def register(sub) -> None:
         help="run a multi-position capture from a run YAML file (resumable)",
         description="Capture every position of a run into a Zarr field store. Every frame is journaled "
         "before the planner observes it; a re-run (or --resume) continues an interrupted run and gives "
-        "the same field. Robot/gantry faults stop the run safely and say why.",
+        "the same field. Robot/gantry faults stop the run safely and say why. The rig is simulated, "
+        "transport files, or real devices named by a rig config (rig: {kind: devices, config: RIG.yaml}).",
     )
     p.add_argument("run", type=Path, help="the run configuration (YAML)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run (error if there is none)")

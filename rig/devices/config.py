@@ -247,6 +247,13 @@ class RealRig:
             "latency": self.latency.to_dict() if self.latency else None,
         }
 
+    def remeasure_black(self) -> None:
+        """Forget the black bracket (and the noise measured from it): the next
+        ``acquire`` or ``noise_sigma`` measures it again. A capture run calls this when
+        the cameras have moved, since the ambient light they see has changed."""
+        self.device_rig._black = None
+        self.device_rig._sigma = None
+
     def close(self) -> None:
         errors = []
         for dev in [*self.cameras, self.projector]:
