@@ -103,16 +103,18 @@ class StoreSource:
                           tuple(SourceLevel(lv.grid, lv.block_ptr) for lv in info.levels))
 
     def rows(self, key: ViewKey, level: int, r0: int, r1: int):
-        """(indptr from 0, indices, values) of camera pixels [r0, r1) of one level."""
+        """(indptr from 0, indices, stored values, scale) of camera pixels [r0, r1) of one
+        level; transport values are ``stored values · scale``."""
         ip, idx, dat = self.store.read_csr_raw(key, level, (r0, r1))
-        n_blocks = self.store.view_info(key).levels[level].grid.n_blocks
-        if idx.size and int(idx.max()) >= n_blocks:
-            raise StoreError(f"view {key} level {level}: column {int(idx.max())} outside {n_blocks} blocks (damaged store?)")
-        return ip, idx, dat
+        lv = self.store.view_info(key).levels[level]
+        if idx.size and int(idx.max()) >= lv.grid.n_blocks:
+            raise StoreError(f"view {key} level {level}: column {int(idx.max())} outside {lv.grid.n_blocks} blocks (damaged store?)")
+        return ip, idx, dat, lv.value_scale
 
 
 class MemorySource:
-    """Views held in memory: ``{ViewKey: [(grid, indptr, indices, values), ...levels]}``."""
+    """Views held in memory: ``{ViewKey: [(grid, indptr, indices, values, scale), ...levels]}``
+    (transport values are ``values · scale``)."""
 
     def __init__(self, views: dict, *, projector_shape, channels: int, camera_shapes: dict, row_block: int = 32) -> None:
         self._views = views
@@ -127,7 +129,7 @@ class MemorySource:
             rpb = self.row_block * wc
             n_rb = math.ceil(hc / self.row_block)
             lv_meta = []
-            for li, (grid, indptr, indices, values) in enumerate(levels):
+            for li, (grid, indptr, indices, values, _scale) in enumerate(levels):
                 if indptr.shape != (n + 1,):
                     raise ShapeError(f"view {key} level {li}: indptr {indptr.shape}, camera has {n} pixels")
                 if indices.size and int(indices.max()) >= grid.n_blocks:
@@ -155,7 +157,7 @@ class MemorySource:
             if t.projector_shape != proj or t.channels != channels:
                 raise ShapeError(f"view {key} has projector {t.projector_shape}×{t.channels}, others {proj}×{channels}")
             views[key] = [(lv.grid, np.asarray(lv.matrix.indptr, np.int64), np.ascontiguousarray(lv.matrix.indices),
-                           np.ascontiguousarray(lv.matrix.data)) for lv in t.levels]
+                           np.ascontiguousarray(lv.matrix.data), 1.0) for lv in t.levels]
             shapes[key] = t.camera_shape
         if not views:
             raise ShapeError("no transports given")
@@ -172,7 +174,8 @@ class MemorySource:
         with Progress("load", len(ks), enabled=progress) as bar:
             for key in ks:
                 info = store.view_info(key)
-                views[key] = [(lv.grid,) + tuple(store.read_csr_raw(key, li)) for li, lv in enumerate(info.levels)]
+                views[key] = [(lv.grid,) + tuple(store.read_csr_raw(key, li)) + (lv.value_scale,)
+                              for li, lv in enumerate(info.levels)]
                 shapes[key] = info.camera_shape
                 bar.update()
         return cls(views, projector_shape=store.projector_shape, channels=store.channels,
@@ -188,13 +191,13 @@ class MemorySource:
         return self._meta[key]
 
     def rows(self, key: ViewKey, level: int, r0: int, r1: int):
-        _grid, indptr, indices, values = self._views[key][level]
+        _grid, indptr, indices, values, scale = self._views[key][level]
         lo, hi = int(indptr[r0]), int(indptr[r1])
-        return indptr[r0 : r1 + 1] - lo, indices[lo:hi], values[lo:hi]
+        return indptr[r0 : r1 + 1] - lo, indices[lo:hi], values[lo:hi], scale
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for lvs in self._views.values() for (_g, *arrs) in lvs for a in arrs)
+        return sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
 
 
 def as_source(field):
@@ -263,11 +266,14 @@ def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:
     """
     totals: dict[str, np.ndarray] = {}
     for key, level, r0, r1, gid, n_blocks, y in items:
-        ip, idx, dat = source.rows(key, level, r0, r1)
+        ip, idx, dat, scale = source.rows(key, level, r0, r1)
         out = totals.get(gid)
         if out is None:
             out = totals[gid] = np.zeros((n_blocks, y.shape[1]))
-        rmatvec_into(ip, idx, dat, np.ascontiguousarray(y, np.float64), out, order=_order(source, key, r0, r1))
+        yk = np.ascontiguousarray(y, np.float64)
+        if scale != 1.0:
+            yk = yk * scale  # a power of two: exact, the same as scaling every value
+        rmatvec_into(ip, idx, dat, yk, out, order=_order(source, key, r0, r1))
     return totals
 
 
@@ -284,8 +290,11 @@ def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
         gid = grid_id(grid)
         if gid not in means:
             means[gid] = np.ascontiguousarray(grid.block_sums(pattern) / grid.block_areas()[:, None])
-        ip, idx, dat = source.rows(key, level, r0, r1)
-        out.append((key, r0, r1, matvec(ip, idx, dat, means[gid], order=_order(source, key, r0, r1))))
+        ip, idx, dat, scale = source.rows(key, level, r0, r1)
+        vals = matvec(ip, idx, dat, means[gid], order=_order(source, key, r0, r1))
+        if scale != 1.0:
+            vals *= scale
+        out.append((key, r0, r1, vals))
     return out
 
 

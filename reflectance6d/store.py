@@ -70,6 +70,8 @@ from .store_layout import (
     array_codecs,
     check_shape2,
     check_value_dtype,
+    decode_values,
+    encode_values,
     level_name,
     normalise_calibration,
     parse_key,
@@ -82,7 +84,6 @@ from .transport import BlockGrid, SparseTransport, Transport, TransportLevel
 
 __all__ = ["FieldStore", "ViewInfo", "LevelInfo", "PixelReflectance", "ViewKey", "parse_key"]
 
-_F16_MAX = 65504.0
 _TILES_PER_AXIS = 32
 
 
@@ -94,12 +95,20 @@ class LevelInfo:
     nnz : stored entries
     block_ptr : (n_row_blocks + 1,) entry offset at the start of every row block
     tile : (ty, tx, nty, ntx) block-tile size and tile-grid shape of the ``tiles`` array
+    value_exponent : stored values are ``value · 2**-value_exponent`` (see
+        :func:`reflectance6d.store_layout.encode_values`; 0 for float32 fields)
     """
 
     grid: BlockGrid
     nnz: int
     block_ptr: np.ndarray
     tile: tuple[int, int, int, int]
+    value_exponent: int = 0
+
+    @property
+    def value_scale(self) -> float:
+        """Multiply stored values by this to get transport values."""
+        return 2.0**self.value_exponent
 
     def tile_of_block(self, block: int) -> int:
         ty, tx, _nty, ntx = self.tile
@@ -495,18 +504,13 @@ class FieldStore:
                 )
             if not np.all(np.isfinite(m.data)):
                 raise ShapeError(f"{w}: {int(np.sum(~np.isfinite(m.data)))} NaN or infinite values")
-            if self.value_dtype == np.float16 and m.nnz and float(np.abs(m.data).max()) > _F16_MAX:
-                raise ShapeError(
-                    f"{w}: value {float(np.abs(m.data).max()):g} exceeds the float16 range (±{_F16_MAX:g}); "
-                    "create the field with value_dtype='float32' or rescale the transport"
-                )
-            data = np.ascontiguousarray(m.data, dtype=self.value_dtype)
+            data, exponent = encode_values(m.data, self.value_dtype)
             indices = np.ascontiguousarray(m.indices, dtype=np.uint32)
             block_ptr = indptr[np.minimum(np.arange(n_rb + 1) * rows_per_block, hc * wc)]
             tile, tiles = _tile_occupancy(lv.grid, block_ptr, indices)
             out.append({
                 "grid": lv.grid, "indptr": indptr, "indices": indices, "data": data,
-                "block_ptr": block_ptr, "tile": tile, "tiles": tiles, "camera_shape": (hc, wc),
+                "block_ptr": block_ptr, "tile": tile, "tiles": tiles, "camera_shape": (hc, wc), "exponent": exponent,
                 "transport_meta": to_plain(t.meta, where=f"{where} transport meta"),
             })
         return out
@@ -524,7 +528,7 @@ class FieldStore:
             lgroup = vgroup.create_group(level_name(li), attributes={ATTRS_KEY: {
                 "y_edges": g.y_edges.tolist(), "x_edges": g.x_edges.tolist(),
                 "nnz": int(lv["indices"].shape[0]), "block_ptr": lv["block_ptr"].tolist(),
-                "tile": list(lv["tile"]),
+                "tile": list(lv["tile"]), "value_exponent": int(lv["exponent"]),
             }})
             nnz = int(lv["indices"].shape[0])
             ce = max(1, min(self.chunk_entries, nnz))
@@ -575,6 +579,7 @@ class FieldStore:
                 nnz=int(la["nnz"]),
                 block_ptr=np.asarray(la["block_ptr"], np.int64),
                 tile=tuple(int(v) for v in la["tile"]),  # type: ignore[arg-type]
+                value_exponent=int(la.get("value_exponent", 0)),
             ))
         info = ViewInfo(key, tuple(int(v) for v in va["camera_shape"]), tuple(levels),  # type: ignore[arg-type]
                         dict(va.get("transport_meta", {})), m["write_id"])
@@ -593,7 +598,8 @@ class FieldStore:
         """Stored CSR arrays of camera pixels ``pixel_rows = (r0, r1)`` (T rows) of one level.
 
         Returns ``(indptr, indices, data)``: indptr (r1 - r0 + 1,) int64 starting at 0,
-        indices (n,) uint32, data (n, C) in the stored dtype (float16 or float32). For
+        indices (n,) uint32, data (n, C) as stored (float16 or float32) — **scaled**:
+        transport values are ``data · view_info(key).levels[level].value_scale``. For
         the relight kernels; most callers want :meth:`read_rows` or :meth:`read_level`.
         """
         key = parse_key(key)
@@ -624,8 +630,9 @@ class FieldStore:
         if not 0 <= y0 <= y1 <= hc:
             raise ShapeError(f"image rows {(y0, y1)} outside [0, {hc}] of view {key}")
         indptr, indices, data = self.read_csr_raw(key, level, (y0 * wc, y1 * wc))
-        return SparseTransport(((y1 - y0) * wc, info.levels[level].grid.n_blocks), indptr,
-                               indices.astype(np.int32), data.astype(dtype))
+        lv = info.levels[level]
+        return SparseTransport(((y1 - y0) * wc, lv.grid.n_blocks), indptr,
+                               indices.astype(np.int32), decode_values(data, lv.value_exponent, dtype))
 
     def read_level(self, key, level: int, *, dtype=np.float32) -> TransportLevel:
         """One whole level of one view."""
@@ -635,12 +642,13 @@ class FieldStore:
         lv = info.levels[level]
         if indices.shape[0] != lv.nnz:
             raise StoreError(f"view {key} level {level}: read {indices.shape[0]} entries, attributes say {lv.nnz}")
-        m = SparseTransport((info.n_camera, lv.grid.n_blocks), indptr, indices.astype(np.int32), data.astype(dtype))
+        m = SparseTransport((info.n_camera, lv.grid.n_blocks), indptr, indices.astype(np.int32),
+                            decode_values(data, lv.value_exponent, dtype))
         return TransportLevel(lv.grid, m)
 
     def read_view(self, key, *, dtype=np.float32) -> Transport:
-        """One view's Transport (all levels). Values are cast to ``dtype`` (exact for
-        float16 → float32)."""
+        """One view's Transport (all levels). Values are decoded to ``dtype`` (exact for
+        float16 → float32: ``float16(v / 2**e) · 2**e``, see ``encode_values``)."""
         key = parse_key(key)
         info = self.view_info(key)
         levels = tuple(self.read_level(key, li, dtype=dtype) for li in range(len(info.levels)))
@@ -669,7 +677,7 @@ class FieldStore:
             i = y * wc + x
             for li, lv in enumerate(info.levels):
                 _ip, idx, dat = self.read_csr_raw(key, li, (i, i + 1))
-                c, v = _expand_row(lv.grid, idx.astype(np.int64), dat.astype(np.float64), wp)
+                c, v = _expand_row(lv.grid, idx.astype(np.int64), decode_values(dat, lv.value_exponent, np.float64), wp)
                 rows.append(np.full(c.shape[0], r, np.int64))
                 cols.append(c)
                 vals.append(v)
@@ -710,7 +718,7 @@ class FieldStore:
                 hit = np.flatnonzero(idx == b)
                 if hit.size:
                     rr = np.searchsorted(ip, hit, side="right") - 1 + r0
-                    out[rr] += dat[hit].astype(np.float64) / area
+                    out[rr] += decode_values(dat[hit], lv.value_exponent, np.float64) / area
         return out.reshape(hc, wc, self.channels)
 
     # ------------------------------------------------------------------ maintenance

@@ -48,6 +48,9 @@ __all__ = [
     "camera_model",
     "check_value_dtype",
     "check_shape2",
+    "encode_values",
+    "decode_values",
+    "F16_TOP_EXPONENT",
 ]
 
 FORMAT = "reflectance6d-field"
@@ -298,3 +301,36 @@ def check_shape2(shape, name: str) -> tuple[int, int]:
     if h < 1 or w < 1:
         raise ShapeError(f"{name}={shape!r} must be positive")
     return h, w
+
+
+# --------------------------------------------------------------------------- values
+
+F16_TOP_EXPONENT = 14  # float16 values are scaled so that the largest |v| lies in [2^14, 2^15)
+
+
+def encode_values(data: np.ndarray, value_dtype) -> tuple[np.ndarray, int]:
+    """Values as stored: ``(stored, e)`` with ``data ≈ stored · 2**e``.
+
+    float16: one power-of-two scale per level puts the largest magnitude in
+    [2¹⁴, 2¹⁵), so values down to ~2⁻²⁸ of the largest stay normal floats with 11
+    significant bits (transports in radiometric units are often ~1e-7 … 1e-1, where
+    unscaled float16 would be subnormal or zero). Scaling by a power of two is exact,
+    so ``decode_values(stored, e)`` equals ``float16(data / 2**e) · 2**e`` bit for bit.
+    float32: stored as is, e = 0.
+    """
+    dt = np.dtype(value_dtype)
+    d = np.asarray(data)
+    if dt != np.float16:
+        return np.ascontiguousarray(d, dtype=dt), 0
+    m = float(np.abs(d).max()) if d.size else 0.0
+    e = 0 if m == 0.0 else int(math.floor(math.log2(m))) - F16_TOP_EXPONENT
+    scaled = d.astype(np.float64) * (2.0 ** -e) if e else d
+    return np.ascontiguousarray(scaled, dtype=np.float16), e
+
+
+def decode_values(stored: np.ndarray, e: int, dtype=np.float32) -> np.ndarray:
+    """``stored · 2**e`` in ``dtype`` (exact for float16 → float32 within float32's range)."""
+    out = np.asarray(stored).astype(dtype)
+    if e:
+        out *= dtype(2.0**e) if isinstance(dtype, type) else np.dtype(dtype).type(2.0**e)
+    return out

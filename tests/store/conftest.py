@@ -16,7 +16,10 @@ def views():
 
 
 def assert_transport_equal(a, b, *, dtype=None):
-    """Bit-identical levels (values compared after casting ``a`` to ``dtype``)."""
+    """Bit-identical levels; with ``dtype`` (the field's value dtype) ``a``'s values are
+    first encoded as the store encodes them (float16 with a power-of-two scale)."""
+    from reflectance6d.store_layout import decode_values, encode_values
+
     assert a.camera_shape == b.camera_shape and a.projector_shape == b.projector_shape
     assert len(a.levels) == len(b.levels)
     for la, lb in zip(a.levels, b.levels):
@@ -24,7 +27,7 @@ def assert_transport_equal(a, b, *, dtype=None):
         np.testing.assert_array_equal(la.grid.x_edges, lb.grid.x_edges)
         np.testing.assert_array_equal(la.matrix.indptr, lb.matrix.indptr)
         np.testing.assert_array_equal(la.matrix.indices, lb.matrix.indices)
-        da = la.matrix.data if dtype is None else la.matrix.data.astype(dtype)
+        da = la.matrix.data if dtype is None else decode_values(*encode_values(la.matrix.data, dtype))
         np.testing.assert_array_equal(da, lb.matrix.data.astype(da.dtype))
 
 

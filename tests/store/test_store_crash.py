@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from reflectance6d.store import FieldStore
+from reflectance6d.store_layout import decode_values, encode_values
 
 HERE = Path(__file__).resolve().parent
 N_POSITIONS = 6
@@ -67,7 +68,7 @@ def _check_field(path, writer, seed, expected_cache):
             for la, lb in zip(a.levels, b.levels):
                 np.testing.assert_array_equal(la.matrix.indptr, lb.matrix.indptr)
                 np.testing.assert_array_equal(la.matrix.indices, lb.matrix.indices)
-                np.testing.assert_array_equal(la.matrix.data.astype(np.float16), lb.matrix.data)
+                np.testing.assert_array_equal(decode_values(*encode_values(la.matrix.data, np.float16)), lb.matrix.data)
         assert r.capture_meta(pos) == {"frames": pos, "seed": seed}
     rep = r.verify()
     assert not rep.corrupt, rep.summary()

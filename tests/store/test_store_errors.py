@@ -70,10 +70,10 @@ def test_wrong_transports_write_nothing(store, make, exc, message):
     _no_position_written(store, 1)
 
 
-def test_nan_and_float16_overflow_write_nothing(store):
+def test_nan_and_inf_write_nothing(store):
     good = synthetic_transport((6, 8), PROJECTOR, nnz_per_pixel=5, rng=0)
     m = good.levels[0].matrix
-    for bad_value, message in [(np.nan, "NaN or infinite"), (1e6, "float16 range")]:
+    for bad_value, message in [(np.nan, "NaN or infinite"), (np.inf, "NaN or infinite")]:
         data = m.data.copy()
         data[3, 1] = bad_value
         bad = Transport.flat(SparseTransport(m.shape, m.indptr, m.indices, data), (6, 8), PROJECTOR)

@@ -36,14 +36,28 @@ def test_position_round_trip_is_bit_identical(tmp_path, views, same_transport, v
     assert r.verify().ok
 
 
-def test_float16_values_keep_three_digits(tmp_path, views):
+@pytest.mark.parametrize("magnitude", [1.0, 1e-7, 3e5])
+def test_float16_values_keep_eleven_bits_at_any_scale(tmp_path, views, magnitude):
+    """Transports in radiometric units are often ~1e-7: unscaled float16 would make them
+    subnormal or zero. The per-level power-of-two scale keeps 11 significant bits."""
+    t0 = views[0]
+    levels = tuple(TransportLevel(lv.grid, SparseTransport(lv.matrix.shape, lv.matrix.indptr, lv.matrix.indices,
+                                                           (lv.matrix.data * magnitude).astype(np.float32)))
+                   for lv in t0.levels)
+    t = Transport(t0.camera_shape, t0.projector_shape, levels)
     s = _store(tmp_path, value_dtype="float16")
-    s.write_position(0, views[0])
+    s.write_position(0, t)
     back = s.read_view(0)
-    a = views[0].levels[1].matrix.data.astype(np.float64)
-    b = back.levels[1].matrix.data.astype(np.float64)
-    rel = np.abs(a - b) / np.maximum(np.abs(a), 6.2e-5)  # float16 normals start at 6.1e-5
-    assert rel.max() <= 2.0**-11 * 1.0001  # half an ulp of a 10-bit mantissa
+    for la, lb in zip(t.levels, back.levels):
+        a = la.matrix.data.astype(np.float64)
+        b = lb.matrix.data.astype(np.float64)
+        big = np.abs(a) >= np.abs(a).max() * 2.0**-28  # everything that matters
+        assert big.mean() > 0.999
+        rel = np.abs(a - b)[big] / np.abs(a)[big]
+        assert rel.max() <= 2.0**-11 * 1.0001  # half an ulp of an 11-bit significand
+        if magnitude < 1e-4:  # where plain float16 would have failed
+            naive = la.matrix.data.astype(np.float16).astype(np.float64)
+            assert (np.abs(naive - a)[big] / np.abs(a)[big]).max() > 0.05
 
 
 def test_slices_read_alone_match_the_full_transport(tmp_path, views):
