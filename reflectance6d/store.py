@@ -192,7 +192,8 @@ class FieldStore:
 
         projector_shape : (Hp, Wp) projector pixels, shared by every position
         channels : C, shared by every view
-        value_dtype : "float16" (~3 significant digits, |v| ≤ 65504) or "float32"
+        value_dtype : "float16" (11 significant bits, with a power-of-two scale per level, see
+            ``store_layout.encode_values``) or "float32"
         compression : "pcodec" (smallest) or "blosc" (Zarr v3 core codecs only)
         row_block : camera image rows per row block (the unit of parallel work and of
             the ``block_ptr`` / ``tiles`` indexes)
