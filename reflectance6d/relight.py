@@ -23,7 +23,11 @@ Transports (keys ``0:0, 1:0, ...``) or a mapping key → Transport)::
     primal(field, pattern)                 # c_k = T_k p for every view → {key: (Hc, Wc, C)}
 
 Every function takes ``executor=`` (an Executor or a spec for
-:func:`reflectance6d.executors.open_executor`; default serial) and ``progress=``.
+:func:`reflectance6d.executors.open_executor`; default serial) and ``progress=``. A spec
+starts and stops its pool on every call; for many relights pass one open executor
+(``with open_executor("processes") as ex: ...``). Relighting a field repeatedly is
+fastest from memory: ``MemorySource.from_store(store)`` keeps float16 values as stored
+(use a thread executor with it; the kernels release the GIL).
 Inputs are validated before any work: wrong shapes, unknown views, NaN or inf raise
 ShapeError / StoreError naming the problem.
 """
