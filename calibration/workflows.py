@@ -228,7 +228,7 @@ def run_projector(
     from .graycode import DecodeSettings, decode_graycode, n_bits
     from .imageset import read_gray
     from .models import cam_from_world_of, invert, with_cam_from_world
-    from .projector import HomographySettings, calibrate_projector, projector_corners
+    from .projector import HomographySettings, PoseDecode, calibrate_projector_refined
     from .record import CalibrationRecord, view_from_model
     from .report import plot_residuals, plot_uncertainty, write_report
 
@@ -241,7 +241,7 @@ def run_projector(
     nc, nr = n_bits(projector_size)
     n = 2 + 2 * (nc + nr)
     size = None if seed is None else tuple(int(v) for v in seed.imagersize())
-    cam_obs, proj_obs, coverage, blocks = {}, {}, {}, {}
+    decodes, coverage = {}, {}
     first_decode = None
     with Progress("decode poses", len(pose_dirs), enabled=show_progress) as prog:
         for d in pose_dirs:
@@ -260,18 +260,18 @@ def run_projector(
             if count_corners(obs) == 0:
                 raise CalibrationError(f"no board corners found in image {str(files[0])!r} (the white-lit image of pose {d.name})")
             xy, valid, block = decode_graycode(imgs, projector_size, settings=DecodeSettings(threshold=threshold))
-            pobs = projector_corners(obs, xy, valid, block=block, settings=HomographySettings(window_px=window_px))
             name = d.name
-            cam_obs[name], proj_obs[name] = obs, pobs
-            coverage[name] = {"decoded_fraction": float(valid.mean()), "camera_corners": int(count_corners(obs)),
-                              "projector_corners": int(count_corners(pobs)), "block_px": list(block)}
+            decodes[name] = PoseDecode(obs, xy, valid, block)
+            coverage[name] = {"decoded_fraction": float(valid.mean()), "camera_corners": int(count_corners(obs)), "block_px": list(block)}
             if first_decode is None:
                 first_decode = (name, xy, valid)
             prog.update()
     steps = Progress("mrcal solve", None, enabled=show_progress)
-    pc = calibrate_projector(cam_obs, proj_obs, size, projector_size, board, lensmodel=lensmodel, camera_seed=seed,
-                             progress=lambda s: steps.update(note=s))
+    pc, proj_obs = calibrate_projector_refined(decodes, size, projector_size, board, lensmodel=lensmodel, camera_seed=seed,
+                                               homography=HomographySettings(window_px=window_px), progress=lambda s: steps.update(note=s))
     steps.close()
+    for name, po in proj_obs.items():
+        coverage[name]["projector_corners"] = int(count_corners(po))
     cam_from_world = np.eye(4) if seed is None else cam_from_world_of(seed)
     proj_from_cam = pc.proj_from_cam()
     cm = with_cam_from_world(pc.camera_model(), cam_from_world)
