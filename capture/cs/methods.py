@@ -247,6 +247,7 @@ class _CSPlan(Plan):
             "relative_residual_p99": float(np.percentile(rel, 99)) if rel.size else 0.0,
             "nnz_per_row_max": int(nnz.max(initial=0)),
             "nnz_per_row_mean": float(nnz.mean()) if nnz.size else 0.0,
+            "recovery": dict(rec.diagnostics),
         }
 
 

@@ -30,6 +30,8 @@ def synthetic_transport(
     dense_fraction: float = 0.0,
     dense_nnz: int = 100,
     channels: int = 1,
+    window: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    flip: bool = False,
     rng: np.random.Generator | int | None = 0,
 ) -> Transport:
     """A random direct-like transport (values float32, all ≥ 0).
@@ -42,6 +44,8 @@ def synthetic_transport(
     zero_fraction : fraction of rows that are all zero
     dense_fraction, dense_nnz : fraction of rows with ``dense_nnz`` random entries
     channels : 1 or 3 (colour rows share the support, channel gains differ)
+    window : ((y0, y1), (x0, x1)) projector region the camera sees (default: all of it)
+    flip : the camera sees the projector upside down (as in a mirror view)
     """
     if footprint < 1 or extra < 0 or channels not in (1, 3):
         raise ConfigError(f"footprint={footprint} >= 1, extra={extra} >= 0, channels={channels} in (1, 3) expected")
@@ -50,9 +54,13 @@ def synthetic_transport(
     hp, wp = projector_shape
     n_cam, n_proj = hc * wc, hp * wp
     cy, cx = np.divmod(np.arange(n_cam), wc)
+    (y0, y1), (x0, x1) = window if window is not None else ((0.0, hp), (0.0, wp))
+    sy, sx = (y1 - y0) / hc, (x1 - x0) / wc
     # affine camera → projector map with a small shear, jittered
-    py = (cy + 0.5) * hp / hc - 0.5 + 0.1 * (cx / max(wc - 1, 1) - 0.5) * hp / hc + rng.normal(0, 0.1, n_cam)
-    px = (cx + 0.5) * wp / wc - 0.5 + rng.normal(0, 0.1, n_cam)
+    py = y0 + (cy + 0.5) * sy - 0.5 + 0.1 * (cx / max(wc - 1, 1) - 0.5) * sy + rng.normal(0, 0.1, n_cam)
+    px = x0 + (cx + 0.5) * sx - 0.5 + rng.normal(0, 0.1, n_cam)
+    if flip:
+        py = (y0 + y1 - 1.0) - py
     offs = np.arange(footprint) - (footprint - 1) / 2.0
     oy, ox = np.meshgrid(offs, offs, indexing="ij")
     ry = np.clip(np.rint(py[:, None] + oy.ravel()[None]), 0, hp - 1).astype(np.int64)

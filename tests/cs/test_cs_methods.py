@@ -80,6 +80,25 @@ def test_multiline_support_covers_the_direct_spots(direct, assign, max_pixels):
     assert covered / total > 0.99
 
 
+@pytest.mark.parametrize("window,flip", [(((0, 16), (0, 16)), True), (((5, 14), (2, 11)), False)])
+def test_kmeans_strips_survive_flips_and_strips_out_of_view(window, flip):
+    # a flipped view reverses the strip order; a partial view leaves some images with
+    # one visible strip of their two (a band k-means would cut in two)
+    truth = synthetic_transport((16, 20), (16, 16), footprint=1, window=window, flip=flip, rng=3)
+    rig = rig_from_transports([truth])
+    lay = MultilineLayout((16, 16), width=2, lines=2)
+    imgs = np.stack([rig.acquire(lay.image(f))[0].reshape(-1) for f in range(lay.frames)])
+    nh = lay.n_images[0]
+    h = strip_responses(imgs[:nh], lay, 0, (16, 20), assign="kmeans")
+    v = strip_responses(imgs[nh:], lay, 1, (16, 20), assign="kmeans")
+    init = initial_support(h, v, lay, max_pixels=16)
+    m = truth.levels[0].matrix
+    hits = [np.isin(m.indices[m.indptr[i] : m.indptr[i + 1]], init[i]).all() for i in range(m.shape[0])]
+    assert np.mean(hits) > 0.98
+    est = capture(rig, "cs-precomputed", dict(patterns=24, max_initial=16, b=2)).transports[0]
+    assert _matrix_error(est, truth) < 0.02
+
+
 def test_colour_channels_share_one_support():
     truth = synthetic_transport((8, 12), (16, 16), footprint=2, channels=3, rng=2)
     res = capture(rig_from_transports([truth]), "cs-romp", dict(patterns=64, b=3, iterations=3))
