@@ -54,8 +54,8 @@ from reflectance6d.errors import ConfigError, ShapeError
 from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
 
 from . import adaptive_kernels as K
-from .adaptive_grid import child_maps, pixel_of_single_block, single_pixel_blocks
-from .coloring import greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
+from .adaptive_grid import child_maps, parent_of_blocks, pixel_of_single_block, single_pixel_blocks
+from .coloring import Owners, greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
 from .plan import Method, Plan, check_frames, register_method
 
 __all__ = ["AdaptiveSettings", "AdaptivePlan", "AdaptivePixel", "AdaptiveHierarchical"]
@@ -127,9 +127,9 @@ class AdaptivePlan(Plan):
         self._start_level(0, np.arange(self.n_rows + 1, dtype=np.int64), np.zeros(self.n_rows, np.int32))
 
     # -- level set-up ---------------------------------------------------------------
-    def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray) -> None:
+    def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray, requests=None) -> None:
         """Candidates for ``level``: row ``k`` holds ``blocks[indptr[k]:indptr[k + 1]]``
-        (int32, ascending)."""
+        (int32, ascending); ``requests`` : (rows, parents) whose children they are."""
         t0 = time.perf_counter()
         self.level = level
         grid = self.grids[level]
@@ -138,7 +138,7 @@ class AdaptivePlan(Plan):
             return
         self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
         cl_indptr, cl_blocks = unique_cliques_csr(indptr, blocks)
-        colour = self._color(cl_indptr, cl_blocks, grid)
+        colour = self._color(cl_indptr, cl_blocks, grid, self._owners(level, indptr, blocks, requests))
         active = np.zeros(grid.n_blocks, bool)
         active[blocks] = True
         colour[~active] = -1
@@ -154,18 +154,34 @@ class AdaptivePlan(Plan):
         self._build_prediction(level)
         self.level_compute_s.append(time.perf_counter() - t0)
 
-    def _color(self, cl_indptr, cl_blocks, grid) -> np.ndarray:
+    def _owners(self, level, indptr, blocks, requests):
+        """The camera pixels as the greedy colouring's owner sets (a function, made when
+        first needed): a block's pixels are those that requested its parent."""
+        if requests is None:
+            return None
+        made = []
+
+        def make() -> Owners:
+            if not made:
+                coarse, fine = self.grids[level - 1], self.grids[level]
+                ptr, own = K.group_by_parent(requests[0], requests[1], coarse.n_blocks)
+                made.append(Owners(indptr, blocks, parent_of_blocks(coarse, fine), ptr, own))
+            return made[0]
+
+        return make
+
+    def _color(self, cl_indptr, cl_blocks, grid, owners=None) -> np.ndarray:
         how = self.settings.coloring
         if how == "greedy":
-            return greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks)[0]
-        lat = lattice_color_csr(cl_indptr, cl_blocks, grid.grid_shape)
+            return greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, owners=owners)[0]
+        lat = lattice_color_csr(cl_indptr, cl_blocks, grid.grid_shape, owners=owners)
         if how == "lattice" or cl_blocks.size == 0:
             return lat[0]
         # the largest clique is a lower bound: a lattice that reaches it is optimal
         if lat[1] <= int(np.diff(cl_indptr).max()):
             return lat[0]
         # the greedy colouring is only of use with fewer colours than the lattice's
-        greedy = greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, limit=lat[1] - 1)
+        greedy = greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, limit=lat[1] - 1, owners=owners)
         return lat[0] if greedy is None else greedy[0]
 
     def _build_prediction(self, level: int) -> None:
@@ -281,7 +297,7 @@ class AdaptivePlan(Plan):
                 r, b = r[keep], b[keep]
         # the children of every kept request, grouped by row, ascending in each
         indptr, child = K.expand_group(r, b, gx, fgx, cy0, ny, cx0, nx, self.n_rows)
-        self._start_level(level + 1, indptr, child)
+        self._start_level(level + 1, indptr, child, (r, b))
 
     def _within_bounds(self, rows, strength, n_child) -> np.ndarray:
         """(n,) bool: which requested blocks may be subdivided within the bounds.

@@ -12,7 +12,7 @@ import numpy as np
 
 from reflectance6d.transport import BlockGrid
 
-__all__ = ["expand_children", "child_maps", "single_pixel_blocks", "pixel_of_single_block"]
+__all__ = ["expand_children", "child_maps", "parent_of_blocks", "single_pixel_blocks", "pixel_of_single_block"]
 
 
 def expand_children(parents: np.ndarray, coarse: BlockGrid, fine: BlockGrid) -> tuple[np.ndarray, np.ndarray]:
@@ -56,6 +56,13 @@ def child_maps(coarse: BlockGrid, fine: BlockGrid) -> tuple[int, int, np.ndarray
     x1 = np.searchsorted(fine.x_edges, coarse.x_edges[1:])
     return int(coarse.grid_shape[1]), int(fine.grid_shape[1]), y0.astype(np.int64), (y1 - y0).astype(np.int64), \
         x0.astype(np.int64), (x1 - x0).astype(np.int64)
+
+
+def parent_of_blocks(coarse: BlockGrid, fine: BlockGrid) -> np.ndarray:
+    """(fine.n_blocks,) int32: the block of ``coarse`` that contains each block of ``fine``."""
+    py = np.searchsorted(coarse.y_edges, fine.y_edges[:-1], side="right") - 1
+    px = np.searchsorted(coarse.x_edges, fine.x_edges[:-1], side="right") - 1
+    return (py[:, None] * coarse.grid_shape[1] + px[None, :]).astype(np.int32).ravel()
 
 
 def single_pixel_blocks(grid: BlockGrid) -> np.ndarray:

@@ -30,6 +30,9 @@ __all__ = [
     "lattice_duplicates",
     "clique_degrees",
     "greedy_color",
+    "owners_by_visit",
+    "group_by_parent",
+    "preset_used",
     "counting_order_desc",
     "bucket_by_colour",
     "child_counts",
@@ -217,51 +220,82 @@ def counting_order_desc(seq, key, max_key):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def greedy_color(indptr, members, n_blocks, order, colour, words, limit):  # pragma: no cover - compiled
+def owners_by_visit(indptr, members, n_blocks, order):  # pragma: no cover - compiled
+    """The owner sets of every block in ``order``, stored in visiting order (read
+    sequentially by :func:`greedy_color`): (slot (n_blocks,) int32 = position in order
+    or -1, ptr (len(order) + 1,) int64, owners int32)."""
+    n_q = indptr.shape[0] - 1
+    n_o = order.shape[0]
+    slot = np.full(n_blocks, -1, np.int32)
+    for i in range(n_o):
+        slot[order[i]] = i
+    ptr = np.zeros(n_o + 1, np.int64)
+    for p in range(members.shape[0]):
+        k = slot[members[p]]
+        if k >= 0:
+            ptr[k + 1] += 1
+    for k in range(n_o):
+        ptr[k + 1] += ptr[k]
+    pos = ptr[:-1].copy()
+    own = np.empty(ptr[n_o], np.int32)
+    for q in range(n_q):
+        for p in range(indptr[q], indptr[q + 1]):
+            k = slot[members[p]]
+            if k >= 0:
+                own[pos[k]] = q
+                pos[k] += 1
+    return slot, ptr, own
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def group_by_parent(rows, parents, n_parents):  # pragma: no cover - compiled
+    """Rows grouped by parent block (counting sort): (ptr (n_parents + 1,) int64, rows int32)."""
+    ptr = np.zeros(n_parents + 1, np.int64)
+    for i in range(parents.shape[0]):
+        ptr[parents[i] + 1] += 1
+    for k in range(n_parents):
+        ptr[k + 1] += ptr[k]
+    pos = ptr[:-1].copy()
+    out = np.empty(parents.shape[0], np.int32)
+    for i in range(parents.shape[0]):
+        out[pos[parents[i]]] = rows[i]
+        pos[parents[i]] += 1
+    return ptr, out
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def preset_used(indptr, members, colour, words):  # pragma: no cover - compiled
+    """(n_owners, words) uint64: one bit per colour already given to a member."""
+    used = np.zeros((indptr.shape[0] - 1, words), np.uint64)
+    for q in range(indptr.shape[0] - 1):
+        for p in range(indptr[q], indptr[q + 1]):
+            c = colour[members[p]]
+            if c >= 0:
+                used[q, c >> 6] |= _ONE << np.uint64(c & 63)
+    return used
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def greedy_color(order, colour, words, limit, used, slot, ptr, own):  # pragma: no cover - compiled
     """Sequential greedy colouring of a union of cliques, in place.
 
     Blocks are visited in ``order``; a block with ``colour < 0`` gets the smallest
-    colour no member of its cliques has (the others keep theirs and count as used).
-    One bit per (clique, colour) in ``words`` 64-bit words per clique. Stops as soon as
-    a colour >= ``limit`` is given (the colouring would need more than ``limit``
-    colours) and returns False then, True when every block is coloured.
+    colour no owner set containing it has (the others keep theirs). The owner sets of
+    block ``b`` are ``own[ptr[g]:ptr[g + 1]]`` with ``g = slot[b]``; ``used`` holds
+    one bit per (owner, colour), in ``words`` 64-bit words per owner (updated here).
+    Stops as soon as a colour >= ``limit`` is given (the colouring would need more
+    than ``limit`` colours) and returns False then, True when every block is coloured.
     """
-    n_q = indptr.shape[0] - 1
-    n_o = order.shape[0]
-    # the cliques of every visited block, stored in visiting order (read sequentially)
-    rank = np.full(n_blocks, -1, np.int32)
-    for i in range(n_o):
-        rank[order[i]] = i
-    optr = np.zeros(n_o + 1, np.int64)
-    used = np.zeros((n_q, words), np.uint64)
-    for q in range(n_q):
-        for p in range(indptr[q], indptr[q + 1]):
-            b = members[p]
-            k = rank[b]
-            if k >= 0:
-                optr[k + 1] += 1
-            c = colour[b]
-            if c >= 0:
-                used[q, c >> 6] |= _ONE << np.uint64(c & 63)
-    for k in range(n_o):
-        optr[k + 1] += optr[k]
-    pos = optr[:-1].copy()
-    oq = np.empty(optr[n_o], np.int32)
-    for q in range(n_q):
-        for p in range(indptr[q], indptr[q + 1]):
-            k = rank[members[p]]
-            if k >= 0:
-                oq[pos[k]] = q
-                pos[k] += 1
     forb = np.zeros(words, np.uint64)
-    for i in range(n_o):
+    for i in range(order.shape[0]):
         b = order[i]
         if colour[b] >= 0:
             continue
+        g = slot[b]
         for w in range(words):
             forb[w] = 0
-        for p in range(optr[i], optr[i + 1]):
-            q = oq[p]
+        for p in range(ptr[g], ptr[g + 1]):
+            q = own[p]
             for w in range(words):
                 forb[w] |= used[q, w]
         w = 0
@@ -276,8 +310,8 @@ def greedy_color(indptr, members, n_blocks, order, colour, words, limit):  # pra
         if c >= limit:
             return False
         m = _ONE << np.uint64(bit)
-        for p in range(optr[i], optr[i + 1]):
-            used[oq[p], w] |= m
+        for p in range(ptr[g], ptr[g + 1]):
+            used[own[p], w] |= m
     return True
 
 
@@ -328,7 +362,10 @@ def warm_up() -> None:
     clique_extents(indptr, m, 2)
     lattice_duplicates(indptr, m, np.zeros(2, i64), 1)
     clique_degrees(indptr, m, 2)
-    greedy_color(indptr, m, 2, np.array([1, 0], i32), np.array([-1, -1], i64), 1, 64)
+    order = np.array([1, 0], i32)
+    slot, ptr, own = owners_by_visit(indptr, m, 2, order)
+    greedy_color(order, np.array([-1, -1], i64), 1, 64, preset_used(indptr, m, np.zeros(2, i64), 1), slot, ptr, own)
+    group_by_parent(np.array([0], i32), np.array([0], i32), 1)
     bucket_by_colour(indptr, m, np.zeros(2, i64), 1)
     counting_order_desc(np.array([1, 0], i32), np.array([0, 1], i64), 1)
     _warm = True

@@ -20,7 +20,9 @@ The ``*_csr`` functions are the planner's entry points: cliques as ``(indptr, me
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
+from typing import Callable
 
 import numpy as np
 
@@ -35,6 +37,7 @@ __all__ = [
     "unique_cliques_csr",
     "greedy_color_csr",
     "lattice_color_csr",
+    "Owners",
 ]
 
 _M1 = np.uint64(0x9E3779B97F4A7C15)
@@ -58,6 +61,23 @@ def tie_order(n_blocks: int) -> np.ndarray:
     o = np.argsort(_mix(np.arange(n_blocks, dtype=np.uint64), 7), kind="stable").astype(np.int32)
     o.setflags(write=False)
     return o
+
+
+@dataclass(frozen=True)
+class Owners:
+    """The same conflict graph as a list of cliques, described for the greedy pass by
+    *owner sets* — e.g. the planner's camera pixels, duplicates and single members
+    allowed — and, for every block, the owners containing it.
+
+    indptr, members : the owner sets (CSR)
+    slot : (n_blocks,) int32; block ``b``'s owners are ``own[ptr[slot[b]]:ptr[slot[b] + 1]]``
+    """
+
+    indptr: np.ndarray
+    members: np.ndarray
+    slot: np.ndarray
+    ptr: np.ndarray
+    own: np.ndarray
 
 
 def _owner_indptr(owner: np.ndarray) -> np.ndarray:
@@ -146,12 +166,15 @@ def color_cliques(
 
 def greedy_color_csr(
     indptr: np.ndarray, members: np.ndarray, n_blocks: int, *, order: str = "degree", fixed: np.ndarray | None = None,
-    limit: int | None = None,
+    limit: int | None = None, owners: Owners | Callable[[], Owners] | None = None,
 ) -> tuple[np.ndarray, int] | None:
     """:func:`color_cliques` on cliques given as CSR ``(indptr, members)``.
 
     limit : give up (return None) as soon as the colouring needs more than ``limit``
         colours, e.g. when only a colouring with at most ``limit`` colours is of use
+    owners : the same graph as :class:`Owners` (or a function making it), when the
+        caller has the blocks' owner sets at hand; else they are the cliques, found by
+        transposing the incidence list. The result is the same.
     """
     indptr = np.asarray(indptr, np.int64)
     colour = np.zeros(n_blocks, np.int64)
@@ -181,7 +204,17 @@ def greedy_color_csr(
                 seq = K.counting_order_desc(seq, degree, top)
             else:
                 seq = seq[np.argsort(-degree[seq], kind="stable")]
-    if not K.greedy_color(indptr, members, n_blocks, seq, colour, words, np.iinfo(np.int64).max if limit is None else limit):
+    if owners is None:
+        o_indptr, o_members = indptr, members
+        slot, ptr, own = K.owners_by_visit(indptr, members, n_blocks, seq)
+    else:
+        o = owners() if callable(owners) else owners
+        o_indptr, o_members, slot, ptr, own = o.indptr, o.members, o.slot, o.ptr, o.own
+    if fixed is not None:
+        used = K.preset_used(o_indptr, o_members, colour, words)
+    else:  # no member has a colour yet
+        used = np.zeros((o_indptr.size - 1, words), np.uint64)
+    if not K.greedy_color(seq, colour, words, np.iinfo(np.int64).max if limit is None else limit, used, slot, ptr, own):
         return None
     return colour, int(colour.max()) + 1
 
@@ -206,9 +239,11 @@ def lattice_color_cliques(
 
 
 def lattice_color_csr(
-    indptr: np.ndarray, members: np.ndarray, grid_shape: tuple[int, int], *, repair_order: str = "degree"
+    indptr: np.ndarray, members: np.ndarray, grid_shape: tuple[int, int], *, repair_order: str = "degree",
+    owners: Owners | Callable[[], Owners] | None = None,
 ) -> tuple[np.ndarray, int]:
-    """:func:`lattice_color_cliques` on cliques given as CSR ``(indptr, members)``."""
+    """:func:`lattice_color_cliques` on cliques given as CSR ``(indptr, members)``
+    (``owners`` as for :func:`greedy_color_csr`, used by the repair)."""
     gy, gx = (int(v) for v in grid_shape)
     n_blocks = gy * gx
     if members.size == 0:
@@ -228,7 +263,7 @@ def lattice_color_csr(
         return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside], minlength=py * px)))
     fixed = colour.copy()
     fixed[members[dup]] = -1
-    colour, _ = greedy_color_csr(indptr, members, n_blocks, order=repair_order, fixed=fixed)
+    colour, _ = greedy_color_csr(indptr, members, n_blocks, order=repair_order, fixed=fixed, owners=owners)
     return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside])))
 
 
