@@ -183,7 +183,7 @@ class FieldStore:
         value_dtype: str = "float16",
         compression: str = "pcodec",
         row_block: int = 32,
-        chunk_entries: int = 2**20,
+        chunk_entries: int = 2**18,
         meta: dict | None = None,
         overwrite: bool = False,
         durable: bool = True,
