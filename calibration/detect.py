@@ -33,11 +33,14 @@ class DetectSettings:
     """min_corners : fewest corners that make a usable view (fewer → treated as not found)
     subpix_window : half-size (px) of a final ``cv2.cornerSubPix`` pass; 0 = none
     roi : (x0, y0, x1, y1) pixel rectangle to search (others are masked out); None = all
+    min_markers : ChArUco corners need this many adjacent detected markers (OpenCV's
+        ``minMarkers``); 1 recovers more corners of boards cut by a mirror's edge
     """
 
     min_corners: int = 6
     subpix_window: int = 0
     roi: tuple[int, int, int, int] | None = None
+    min_markers: int = 2
 
 
 def to_gray_u8(image: np.ndarray) -> np.ndarray:
@@ -72,8 +75,9 @@ def _mask_roi(gray: np.ndarray, roi) -> np.ndarray:
     return out
 
 
-def _detect_charuco(gray: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
+def _detect_charuco(gray: np.ndarray, board: BoardSpec, min_markers: int = 2) -> tuple[np.ndarray, np.ndarray]:
     params = cv2.aruco.CharucoParameters()
+    params.minMarkers = int(min_markers)
     det = cv2.aruco.CharucoDetector(board.opencv_board(), params)
     corners, ids, _, _ = det.detectBoard(gray)
     if ids is None or len(ids) == 0:
@@ -126,7 +130,7 @@ def detect_corners(
     if mirrored:
         gray = np.ascontiguousarray(gray[:, ::-1])
     if board.kind == "charuco":
-        xy, ids = _detect_charuco(gray, board)
+        xy, ids = _detect_charuco(gray, board, settings.min_markers)
     else:
         xy, ids = _detect_chessboard(gray, board)
     obs = np.zeros((board.corners_h, board.corners_w, 3))

@@ -77,13 +77,15 @@ def pose_from_rays(obj: np.ndarray, rays: np.ndarray) -> np.ndarray:
 class MirrorCalibration:
     """planes : mirror name → plane in the camera frame
     cam_from_board : image name → (4, 4) board pose
-    residuals : group ('direct' or mirror name) → (N, 2) pixels
+    residuals : group ('direct' or mirror name) → (N, 2) pixels (inliers)
+    views : mirror name → images used; outliers : corners dropped
     """
 
     planes: dict[str, MirrorPlane]
     cam_from_board: dict[str, np.ndarray]
     residuals: dict[str, np.ndarray]
     views: dict[str, int]
+    outliers: int = 0
 
     @property
     def rms_px(self) -> float:
@@ -123,6 +125,7 @@ def calibrate_mirrors(
     *,
     min_corners: int = 8,
     min_views: int = 2,
+    outlier_px: float = 1.0,
 ) -> MirrorCalibration:
     """Mirror planes in the camera frame.
 
@@ -130,10 +133,11 @@ def calibrate_mirrors(
     object_points : (H, W, 3) board corners in the board frame
     direct : image name → (H, W, 3) observation grid of the direct view
     mirrored : mirror name → {image name → (H, W, 3) grid in original pixel coordinates}
+    outlier_px : corners whose residual after a robust first solve exceeds this are
+        dropped (corners cut by a mirror's edge are detected off their true place)
     """
     import mrcal
     from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
 
     obj = np.asarray(object_points, np.float64).reshape(-1, 3)
     lens, intr = model.intrinsics()
@@ -200,7 +204,7 @@ def calibrate_mirrors(
             Ds.append(reflection(nvec, d))
         return Ts, Ds, planes
 
-    def residuals(x):
+    def residuals(x, blocks):
         Ts, Ds, _ = unpack(x)
         out = []
         for i, j, q, X in blocks:
@@ -209,18 +213,29 @@ def calibrate_mirrors(
             out.append((mrcal.project(p, lens, intr) - q).ravel())
         return np.concatenate(out)
 
-    nres = sum(2 * len(q) for _, _, q, _ in blocks)
-    S = lil_matrix((nres, len(x0)), dtype=np.int8)
-    row = 0
-    for i, j, q, _ in blocks:
-        k = 2 * len(q)
-        S[row : row + k, 6 * i : 6 * i + 6] = 1
-        if j >= 0:
-            S[row : row + k, 6 * ni + 3 * j : 6 * ni + 3 * j + 3] = 1
-        row += k
-    sol = least_squares(residuals, x0, jac_sparsity=S, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    Ts, _, planes = unpack(sol.x)
-    r = residuals(sol.x)
+    def solve(x, blocks):
+        f = lambda x: residuals(x, blocks)  # noqa: E731
+        return least_squares(f, x, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12).x
+
+    def prune(x, blocks, limit):
+        r = residuals(x, blocks)
+        kept, row, n_out = [], 0, 0
+        for i, j, q, X in blocks:
+            e = np.linalg.norm(r[row : row + 2 * len(q)].reshape(-1, 2), axis=1)
+            row += 2 * len(q)
+            ok = e <= limit
+            n_out += int((~ok).sum())
+            if ok.sum() >= 4:
+                kept.append((i, j, q[ok], X[ok]))
+        return kept, n_out
+
+    # corners cut by a mirror's edge are detected off their true place: a robust solve
+    # (soft L1), drop everything beyond outlier_px, then plain least squares
+    x = least_squares(lambda x: residuals(x, blocks), x0, method="trf", loss="soft_l1", f_scale=outlier_px / 3, max_nfev=200).x
+    blocks, n_out = prune(x, blocks, outlier_px)
+    x = solve(x, blocks)
+    Ts, _, planes = unpack(x)
+    r = residuals(x, blocks)
     groups: dict[str, list] = {"direct": []}
     groups.update({m: [] for m in mirrors})
     row = 0
@@ -229,7 +244,7 @@ def calibrate_mirrors(
         groups["direct" if j < 0 else mirrors[j]].append(r[row : row + k].reshape(-1, 2))
         row += k
     res = {g: (np.concatenate(v) if v else np.zeros((0, 2))) for g, v in groups.items()}
-    return MirrorCalibration(dict(zip(mirrors, planes)), dict(zip(images, Ts)), res, views)
+    return MirrorCalibration(dict(zip(mirrors, planes)), dict(zip(images, Ts)), res, views, n_out)
 
 
 def virtual_camera(model, plane: MirrorPlane, cam_from_world: np.ndarray | None = None):

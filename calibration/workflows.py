@@ -452,7 +452,7 @@ def run_mirrors(board_path, camera, layout, images, out_dir, *, skip_empty: bool
             if found:
                 direct[name] = o
             for m, roi in mirror_rois.items():
-                om = detect_corners(img, board, mirrored=True, settings=DetectSettings(roi=roi))
+                om = detect_corners(img, board, mirrored=True, settings=DetectSettings(roi=roi, min_markers=1))
                 if count_corners(om):
                     mirrored[m][name] = om
                     found += count_corners(om)
@@ -481,7 +481,7 @@ def run_mirrors(board_path, camera, layout, images, out_dir, *, skip_empty: bool
                             {"method": "mirrors", "mirrors": list(cal.planes), "note": "cameras[0] = real camera, then one virtual camera per mirror"})
     write_json(record_path(out), rec.to_dict())
     figs = [plot_points_residuals(rep / "residuals_mirrors.png", cal.residuals, title="mirror calibration: residuals (direct and per mirror)")]
-    summary = {"images": len(paths), "rms_px": cal.rms_px, "direct_views": len(direct), "mirrors": planes_out}
+    summary = {"images": len(paths), "rms_px": cal.rms_px, "direct_views": len(direct), "outliers": cal.outliers, "mirrors": planes_out}
     write_report(rep, "Mirror array calibration", summary, figs)
     return summary
 
