@@ -30,6 +30,7 @@ from .models import invert, matrix_from_rt, mean_rotation, rotation_angle_deg, r
 
 __all__ = [
     "base_from_tcp_ur",
+    "ur_from_base_from_tcp",
     "MotionCheck",
     "check_motion",
     "HandEyeResult",
@@ -47,6 +48,12 @@ def base_from_tcp_ur(pose: np.ndarray) -> np.ndarray:
     if p.shape[-1] != 6:
         raise CalibrationError(f"a UR TCP pose has 6 numbers [x, y, z, rx, ry, rz], got shape {p.shape}")
     return matrix_from_rt(np.concatenate([p[..., 3:], p[..., :3]], axis=-1))
+
+
+def ur_from_base_from_tcp(base_from_tcp: np.ndarray) -> np.ndarray:
+    """UR poses (..., 6) ``[x, y, z, rx, ry, rz]`` from (..., 4, 4) base_from_tcp."""
+    rt = rt_from_matrix(base_from_tcp)
+    return np.concatenate([rt[..., 3:], rt[..., :3]], axis=-1)
 
 
 @dataclass(frozen=True)
