@@ -209,7 +209,8 @@ def quick_grid(*, scenes: Sequence[str] | None = None, methods: Sequence[str] | 
     specs = tuple(
         SceneSpec(n, projector=projector, camera=_QUICK_CAMERA.get(n, camera), positions=2) for n in names
     )
-    return Grid("quick", specs, _cases_for(_quick_cases(), methods), test_patterns=8, sweep=SweepSpec())
+    sweep = SweepSpec(scenes=("cylinder", "box"))
+    return Grid("quick", specs, _cases_for(_quick_cases(), methods), test_patterns=8, sweep=sweep)
 
 
 def full_grid(*, scenes: Sequence[str] | None = None, methods: Sequence[str] | None = None,

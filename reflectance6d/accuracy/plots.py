@@ -71,6 +71,17 @@ def _methods(records) -> list[str]:
     return out
 
 
+def _plain_minor_ticks(ax) -> None:
+    """Log axes ticked at 1, 2, 5 × 10^k with plain labels (no overlapping minor labels)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_locator(NullLocator())
+        axis.set_minor_formatter(NullFormatter())
+
+
 def _pareto_panel(ax, records, measure: str, title: str, *, legend: bool) -> None:
     ok = [r for r in records if r.ok and math.isfinite(getattr(r, measure)) and getattr(r, measure) > 0]
     for k, m in enumerate(_methods(records)):
@@ -86,6 +97,7 @@ def _pareto_panel(ax, records, measure: str, title: str, *, legend: bool) -> Non
             ax.plot([x[i] for i in front], [y[i] for i in front], color=colour, lw=1.2, zorder=2, drawstyle="steps-post")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    _plain_minor_ticks(ax)
     ax.set_xlabel("total time (s): frames × 1.5 s + compute")
     ax.set_ylabel(f"relative RMS error, {title}")
     ax.set_title(title)
