@@ -125,6 +125,7 @@ def run_sfm(images: dict[str, str | os.PathLike], models: dict[str, object], *, 
         opts.ba_refine_extra_params = False
         opts.num_threads = num_threads
         opts.multiple_models = False
+        opts.min_model_size = 2
         (work / "sparse").mkdir(exist_ok=True)
         recs = pycolmap.incremental_mapping(db, img_dir, work / "sparse", options=opts)
         if not recs:

@@ -129,6 +129,7 @@ def load_model(path: str | os.PathLike):
 def save_model(path: str | os.PathLike, model, *, note: str | None = None) -> Path:
     """Write a ``.cameramodel`` atomically (temporary name, then rename)."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     model.write(str(tmp), note=note)
     os.replace(tmp, path)

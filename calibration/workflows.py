@@ -619,6 +619,7 @@ def run_colmap(models, images, out_dir, *, reference=None, report_dir=None, show
     """COLMAP poses of a camera array, aligned to the mrcal world (see :mod:`calibration.colmap_poses`)."""
     from .colmap_poses import align_to_reference, run_sfm
     from .imageset import frame_name
+    from .models import cam_from_world_of
     from .record import CalibrationRecord, view_from_model
     from .report import write_report
 
@@ -629,6 +630,15 @@ def run_colmap(models, images, out_dir, *, reference=None, report_dir=None, show
     rep.mkdir(parents=True, exist_ok=True)
     paths = expand_images(images)
     imgs = {frame_name(p): p for p in paths}
+    if reference is None:
+        # cameras whose mrcal pose is known (not the identity of an intrinsics-only model)
+        reference = [n for n in sorted(imgs) if n in ms and not np.allclose(cam_from_world_of(ms[n]), np.eye(4))]
+    unknown = sorted(set(reference) - set(imgs))
+    if unknown:
+        raise CalibrationError(f"reference cameras {unknown} have no image among {sorted(imgs)}")
+    if len(reference) < 2:
+        raise CalibrationError(f"alignment needs at least 2 reference cameras with mrcal poses, got {list(reference)}; "
+                               "give models from `calibrate array` or name them with --reference")
     steps = Progress("COLMAP", None, enabled=show_progress)
     sfm = run_sfm(imgs, ms, progress=lambda s: steps.update(note=s))
     steps.close()

@@ -230,7 +230,7 @@ def register(subparsers) -> None:
     c.add_argument("images", nargs="+", help="scene images, one per camera, named like the models (cam0.png ↔ cam0.cameramodel)")
     c.add_argument("--models", nargs="+", required=True, type=Path, help=".cameramodel files (from `calibrate array`)")
     c.add_argument("--reference", action="append", default=None,
-                   help="camera whose mrcal pose anchors the alignment (repeatable; default: all)")
+                   help="camera whose mrcal pose anchors the alignment (repeatable; default: every model whose pose is not the identity)")
     _common(c)
     c.set_defaults(handler=_colmap)
 
