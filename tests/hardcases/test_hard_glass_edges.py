@@ -24,10 +24,10 @@ BRACKET = list(PROFILES["seed-hdr"].exposures_s)
 CS = [m for m in ("cs-romp", "cs-precomputed") if m in method_names()]
 pytestmark = pytest.mark.skipif(not CS, reason="no compressive-sensing method is registered")
 # measured when this suite was written: cs-precomputed with 64 patterns returned edge
-# rows with 2.25x the error of an empty row (relative RMS 2.25); reported to the lead
-# (issue 7 report). strict: this turns into a failure once the method is fixed, so the
-# mark is removed then.
-_KNOWN_BAD = {"cs-precomputed": "cs-precomputed edge rows: relative RMS 2.25 > 1.25 with 64 patterns"}
+# rows with about twice the error of an empty row (relative RMS 2.25, and 2.13 after
+# later changes to the method); reported to the lead (issue 7 report). strict: this
+# turns into a failure once the method is fixed, so the mark is removed then.
+_KNOWN_BAD = {"cs-precomputed": "cs-precomputed edge rows: relative RMS ~2.1-2.3 > 1.25 with 64 patterns"}
 CS_PARAMS = [pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=_KNOWN_BAD[m])) if m in _KNOWN_BAD else m
              for m in CS]
 
