@@ -150,6 +150,7 @@ def run_sfm(images: dict[str, str | os.PathLike], models: dict[str, object], *, 
 class ColmapAlignment:
     """world_from_colmap similarity: x_world = scale · R · x_colmap + t (R (3, 3), t (3,))
     cam_from_world : camera name → aligned metric pose; agreement : name → {rotation_deg, center_mm}
+    for the cameras that have an mrcal pose (the references and any non-identity model)
     """
 
     scale: float
@@ -193,8 +194,8 @@ def align_to_reference(colmap_cam_from_world: dict[str, np.ndarray], models: dic
         T[:3, :3] = M[:3, :3] @ S
         T[:3, 3] = (M[:3, :3] @ u + M[:3, 3]) / s
         aligned[n] = T
-        if n in models:
-            ref_T = cam_from_world_of(models[n])
+        ref_T = cam_from_world_of(models[n]) if n in models else None
+        if ref_T is not None and (n in ref or not np.allclose(ref_T, np.eye(4))):  # cameras with an mrcal pose
             agreement[n] = {"rotation_deg": float(rotation_angle_deg(T, ref_T)),
                             "center_mm": float(np.linalg.norm(camera_center(T) - camera_center(ref_T)) * 1e3),
                             "reference": n in ref}

@@ -56,7 +56,7 @@ def test_colmap_poses_match_the_truth_for_cameras_that_never_saw_the_board(sim, 
         assert np.linalg.norm(est[:3, 3] - ref[:3, 3]) < 1e-3, k
     for k in (0, 3):  # agreement with the mrcal poses used as references
         assert rep["agreement"][f"cam{k}"]["rotation_deg"] < 0.05 and rep["agreement"][f"cam{k}"]["center_mm"] < 1.0
-    # the scale maps COLMAP's arbitrary units to metres: the baseline cam0–cam3 is 0.3 m
+    assert "cam1" not in rep["agreement"]  # no mrcal pose to agree with
     assert (out / "report" / "agreement.png").is_file()
     assert json.loads((out / "calibration.json").read_text())["source"]["method"] == "colmap"
 
