@@ -29,7 +29,7 @@ import numpy as np
 
 from reflectance6d.errors import ShapeError
 
-__all__ = ["Rig", "Projector", "Camera", "Positioner", "validate_pattern"]
+__all__ = ["Rig", "Projector", "Camera", "CameraWrapper", "Positioner", "validate_pattern"]
 
 
 @runtime_checkable
@@ -114,6 +114,48 @@ class Camera(abc.ABC):
 
     def __exit__(self, *exc):
         self.close()
+
+
+class CameraWrapper(Camera):
+    """A camera that adds behaviour to another one (``self.camera``).
+
+    Shape, channels, saturation, exposure and close are delegated; any other attribute
+    (a backend's ``controls``, ``last_frame_time_s``, ``describe`` ...) falls through
+    to the wrapped camera. Subclasses override what they change, at least ``capture``.
+    """
+
+    def __init__(self, camera: Camera) -> None:
+        self.camera = camera
+
+    @property
+    def shape(self):
+        return self.camera.shape
+
+    @property
+    def channels(self):
+        return self.camera.channels
+
+    @property
+    def saturation_dn(self):
+        return self.camera.saturation_dn
+
+    @property
+    def exposure_s(self):
+        return self.camera.exposure_s
+
+    def set_exposure(self, seconds: float) -> None:
+        self.camera.set_exposure(seconds)
+
+    def capture(self) -> np.ndarray:
+        return self.camera.capture()
+
+    def close(self) -> None:
+        self.camera.close()
+
+    def __getattr__(self, name):
+        if name == "camera":  # not set yet: no recursion through __getattr__
+            raise AttributeError(name)
+        return getattr(self.camera, name)
 
 
 class Positioner(abc.ABC):

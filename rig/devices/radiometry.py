@@ -42,7 +42,7 @@ import numpy as np
 from reflectance6d.errors import CalibrationError, ConfigError, ShapeError
 
 from ..hdr import merge_linear_hdr
-from ..interfaces import Camera, Projector, validate_pattern
+from ..interfaces import Camera, CameraWrapper, Projector, validate_pattern
 
 __all__ = [
     "ResponseCurve",
@@ -209,7 +209,7 @@ def calibrate_response(
     return ResponseCurve(curve[:, :chans], method)
 
 
-class LinearizedCamera(Camera):
+class LinearizedCamera(CameraWrapper):
     """Applies a :class:`ResponseCurve` to every frame of ``camera``.
 
     ``saturation_dn`` is the curve's top value (``levels − 1``): a raw code at the
@@ -219,38 +219,15 @@ class LinearizedCamera(Camera):
     def __init__(self, camera: Camera, response: ResponseCurve) -> None:
         if response.channels not in (1, camera.channels):
             raise ConfigError(f"response curve has {response.channels} channels, camera {camera.channels}")
-        self.camera = camera
+        super().__init__(camera)
         self.response = response
-
-    @property
-    def shape(self):
-        return self.camera.shape
-
-    @property
-    def channels(self):
-        return self.camera.channels
 
     @property
     def saturation_dn(self):
         return float(self.response.table[-1].min())
 
-    @property
-    def exposure_s(self):
-        return self.camera.exposure_s
-
-    def set_exposure(self, seconds):
-        self.camera.set_exposure(seconds)
-
     def capture(self):
         return self.response.linearize(self.camera.capture())
-
-    def close(self):
-        self.camera.close()
-
-    def __getattr__(self, name):  # controls, last_frame_time_s, ...
-        if name == "camera":
-            raise AttributeError(name)
-        return getattr(self.camera, name)
 
 
 # ------------------------------------------------------------------ projector response

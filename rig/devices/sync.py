@@ -41,7 +41,7 @@ import numpy as np
 
 from reflectance6d.errors import ConfigError, DeviceError, DeviceTimeoutError
 
-from ..interfaces import Camera, Projector, validate_pattern
+from ..interfaces import Camera, CameraWrapper, Projector, validate_pattern
 
 __all__ = [
     "SyncSettings",
@@ -188,44 +188,16 @@ def frames_differ(a: np.ndarray, b: np.ndarray, *, threshold_dn: float, min_pixe
     return int(np.count_nonzero(d > threshold_dn)) >= min_pixels
 
 
-class SyncedCamera(Camera):
+class SyncedCamera(CameraWrapper):
     """Re-acquires frames that are stale, early, duplicated or dropped (module docstring)."""
 
     def __init__(self, camera: Camera, state: SyncState) -> None:
-        self.camera = camera
+        super().__init__(camera)
         self.state = state
         self._refs: dict[float, list[tuple[int, np.ndarray]]] = {}  # exposure -> [(generation, frame)], oldest first
         self._noise: dict[float, float] = {}  # exposure -> std of a frame difference (DN)
         self._settled = -1
         self._last_id = None
-
-    # -- delegation -----------------------------------------------------------------
-    @property
-    def shape(self):
-        return self.camera.shape
-
-    @property
-    def channels(self):
-        return self.camera.channels
-
-    @property
-    def saturation_dn(self):
-        return self.camera.saturation_dn
-
-    @property
-    def exposure_s(self):
-        return self.camera.exposure_s
-
-    def set_exposure(self, seconds: float) -> None:
-        self.camera.set_exposure(seconds)
-
-    def close(self) -> None:
-        self.camera.close()
-
-    def __getattr__(self, name):  # controls, describe, last_frame_time_s, ...
-        if name == "camera":
-            raise AttributeError(name)
-        return getattr(self.camera, name)
 
     # -- capture ----------------------------------------------------------------------
     def _raw(self) -> np.ndarray:
