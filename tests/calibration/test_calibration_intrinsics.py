@@ -13,7 +13,7 @@ import pytest
 from calibration.array import calibrate_array
 from calibration.boards import BoardSpec
 from calibration.intrinsics import IntrinsicsSettings, calibrate_cameras
-from calibration.models import cam_from_world_of, invert, make_model, rotation_angle_deg, save_model
+from calibration.models import cam_from_world_of, make_model, rotation_angle_deg, save_model
 from reflectance6d.errors import CalibrationError
 
 W, H = 640, 480

@@ -6,7 +6,7 @@ import mrcal
 import numpy as np
 import pytest
 
-from calibration.models import cam_from_world_of, invert, load_model, make_model, rotation_angle_deg
+from calibration.models import cam_from_world_of, load_model, make_model, rotation_angle_deg
 from reflectance6d.cli import main
 from reflectance6d.images import read_image
 from rig.sim.board_render import random_board_poses, render_projected
