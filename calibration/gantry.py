@@ -10,7 +10,8 @@ controller reports them) moves the camera centre linearly. In the board frame:
 
 Start: PnP board poses per station, a least-squares fit of the centres and a chordal
 mean of the rotations; then a joint refinement of ``(C0, A, R)`` over the reprojection
-error of every corner. Axes that never move (a constant reading) are left out of ``A``.
+error of every corner (outliers beyond max(1 px, 4 RMS) dropped after a first solve).
+Axes that never move (a constant reading) are left out of ``A``.
 """
 
 from __future__ import annotations
@@ -85,8 +86,9 @@ def calibrate_gantry(readings: np.ndarray, observations: np.ndarray, model, obje
     model : camera mrcal.cameramodel (intrinsics fixed); object_points : (H, W, 3)
     """
     import mrcal
-    from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
+
+    from .refine import refine_reprojection
 
     from .handeye import board_poses_pnp
 
@@ -114,31 +116,30 @@ def calibrate_gantry(readings: np.ndarray, observations: np.ndarray, model, obje
     lens, intr = model.intrinsics()
     objs = np.asarray(object_points, np.float64).reshape(-1, 3)
     masks = [o.reshape(-1, 3)[:, 2] > 0 for o in obs]
-    qs = [o.reshape(-1, 3)[m, :2] for o, m in zip(obs, masks)]
+    qs = [o.reshape(-1, 3)[:, :2] for o in obs]
     k = len(used)
 
     def unpack(x):
         return x[:3], x[3 : 3 + 3 * k].reshape(3, k), Rotation.from_rotvec(x[3 + 3 * k :]).as_matrix()
 
-    def project_all(x):
+    def project_all(x, use):
         c0, a, r = unpack(x)
         out = []
         for i in range(len(P)):
             ctr = c0 + a @ Pu[i]
             # cam_from_board = [Rᵀ, −Rᵀ c]
-            p = (objs[masks[i]] - ctr) @ r
-            out.append(mrcal.project(p, lens, intr) - qs[i])
+            p = (objs[use[i]] - ctr) @ r
+            out.append(mrcal.project(p, lens, intr) - qs[i][use[i]])
         return out
 
     x0 = np.concatenate([C0, Au.ravel(), Rotation.from_matrix(R).as_rotvec()])
     if refine:
-        sol = least_squares(lambda x: np.concatenate([r.ravel() for r in project_all(x)]), x0, method="lm", xtol=1e-12, ftol=1e-12)
-        x = sol.x
+        x, masks, _ = refine_reprojection(project_all, x0, masks)
     else:
         x = x0
     c0, a, r = unpack(x)
     A = np.zeros((3, P.shape[1]))
     A[:, used] = a
-    res = project_all(x)
+    res = project_all(x, masks)
     center_res = centers - (c0 + Pu @ a.T)
     return GantryModel(c0, A, r, used, res, center_res)

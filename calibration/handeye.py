@@ -12,7 +12,8 @@ Inputs per station ``i``: the robot's ``base_from_tcp_i`` (ur-rtde
    poses from PnP gives the start.
 3. A joint least-squares refinement of both transforms minimises the reprojection error
    of every corner, ``π(inv(tcp_from_cam) · inv(base_from_tcp_i) · base_from_board · X)``
-   with the camera intrinsics held fixed.
+   with the camera intrinsics held fixed (corners beyond max(1 px, 4 RMS) after a first
+   solve are dropped and it is solved again).
 
 Every station's camera pose then follows: ``cam_from_base = inv(base_from_tcp ·
 tcp_from_cam)``.
@@ -190,7 +191,8 @@ def calibrate_handeye(
     """
     import cv2
     import mrcal
-    from scipy.optimize import least_squares
+
+    from .refine import refine_reprojection
 
     if method not in METHODS:
         raise CalibrationError(f"hand-eye method {method!r}; expected one of {METHODS}")
@@ -217,24 +219,25 @@ def calibrate_handeye(
     lens, intr = model.intrinsics()
     objs = np.asarray(object_points, np.float64).reshape(-1, 3)
     masks = [o.reshape(-1, 3)[:, 2] > 0 for o in obs]
-    qs = [o.reshape(-1, 3)[m, :2] for o, m in zip(obs, masks)]
+    qs = [o.reshape(-1, 3)[:, :2] for o in obs]
 
-    def project_all(x):
+    def project_all(x, use):
         Xm, Ym = matrix_from_rt(x[:6]), matrix_from_rt(x[6:])
         cam_from_board = invert(T @ Xm) @ Ym
         out = []
         for k in range(len(T)):
-            p = objs[masks[k]] @ cam_from_board[k][:3, :3].T + cam_from_board[k][:3, 3]
-            out.append(mrcal.project(p, lens, intr) - qs[k])
+            p = objs[use[k]] @ cam_from_board[k][:3, :3].T + cam_from_board[k][:3, 3]
+            out.append(mrcal.project(p, lens, intr) - qs[k][use[k]])
         return out
 
     x0 = np.concatenate([rt_from_matrix(X), rt_from_matrix(Y)])
+    dropped = 0
     if refine:
-        sol = least_squares(lambda x: np.concatenate([r.ravel() for r in project_all(x)]), x0, method="lm", xtol=1e-12, ftol=1e-12)
-        x = sol.x
+        x, masks, dropped = refine_reprojection(project_all, x0, masks)
     else:
         x = x0
-    res = project_all(x)
+    res = project_all(x, masks)
+    diag["outliers"] = dropped
     out = HandEyeResult(matrix_from_rt(x[:6]), matrix_from_rt(x[6:]), X, Y, res, method, diag)
     out.motion["seed_vs_refined_deg"] = float(rotation_angle_deg(X, out.tcp_from_cam))
     out.motion["seed_vs_refined_mm"] = float(np.linalg.norm(X[:3, 3] - out.tcp_from_cam[:3, 3]) * 1e3)

@@ -18,7 +18,7 @@ import numpy as np
 
 from reflectance6d.errors import SchemaError
 
-__all__ = ["ViewCalibration", "CalibrationRecord", "view_from_model", "RECORD_VERSION"]
+__all__ = ["ViewCalibration", "CalibrationRecord", "view_from_model", "read_record", "write_record", "RECORD_VERSION"]
 
 RECORD_VERSION = 1
 
@@ -158,3 +158,31 @@ def _plain(x):
     from .report import json_ready
 
     return json_ready(x)
+
+
+def read_record(path) -> CalibrationRecord:
+    """A record from a ``calibration.json`` written by any ``calibrate`` command."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise SchemaError(f"calibration record {str(path)!r} does not exist")
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SchemaError(f"calibration record {str(path)!r} is not JSON: {exc}") from exc
+    return CalibrationRecord.from_dict(d)
+
+
+def write_record(path, record: CalibrationRecord):
+    """Write a record as JSON (temporary name, then rename); returns the path."""
+    import json
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(record.to_dict(), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calibration.models import matrix_from_rt
-from calibration.record import CalibrationRecord, ViewCalibration, view_from_model
+from calibration.record import CalibrationRecord, ViewCalibration, read_record, view_from_model, write_record
 from reflectance6d.errors import SchemaError
 
 
@@ -44,3 +44,12 @@ def test_malformed_records_are_refused(sim, mutate, word):
     mutate(d)
     with pytest.raises(SchemaError, match=word):
         CalibrationRecord.from_dict(d)
+
+
+def test_record_file_round_trip(sim, tmp_path):
+    rec = CalibrationRecord((view_from_model(sim.camera_file),), None, "cam0")
+    back = read_record(write_record(tmp_path / "calibration.json", rec))
+    assert back.world == "cam0" and np.array_equal(back.cameras[0].intrinsics, sim.camera.intrinsics()[1])
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(SchemaError, match="not JSON"):
+        read_record(tmp_path / "bad.json")
