@@ -48,7 +48,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from reflectance6d.errors import ConfigError, ShapeError
 from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
@@ -112,8 +111,10 @@ class AdaptivePlan(Plan):
             raise ConfigError(f"{self.n_rows} camera pixels x {self.grids[-1].n_blocks} projector pixels: "
                               "indices must fit in int32")
         K.warm_up()  # compiled kernels loaded before the first frame
-        # per level: lists of (rows, blocks, values); full-resolution entries separately
+        # per level: lists of (rows, blocks, values) while the level runs, then one CSR
+        # by camera row (_sealed[level] = (indptr, blocks, values)); full resolution apart
         self._stored: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in self.grids]
+        self._sealed: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._final: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._requests: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         # statistics
@@ -184,29 +185,30 @@ class AdaptivePlan(Plan):
         greedy = greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, limit=lat[1] - 1, owners=owners)
         return lat[0] if greedy is None else greedy[0]
 
+    def _seal(self, level: int) -> None:
+        """The entries stored at a finished level as one CSR by camera row."""
+        parts = self._stored[level]
+        if not parts:
+            return
+        r = np.concatenate([p[0] for p in parts]).astype(np.int32, copy=False)
+        b = np.concatenate([p[1] for p in parts]).astype(np.int32, copy=False)
+        v = np.concatenate([p[2] for p in parts])
+        self._stored[level] = []
+        indptr, perm = K.group_rows(r, b, self.n_rows)
+        self._sealed[level] = (indptr, b[perm], v[perm])
+
     def _build_prediction(self, level: int) -> None:
-        """Sparse matrices of the entries stored at coarser levels (for subtract_stored)."""
+        """The coarser stored levels and block maps for subtract_stored."""
+        if self.hierarchical and level > 0:
+            self._seal(level - 1)
         self._pred = None
         if not (self.hierarchical and self.settings.subtract_stored):
             return
-        rows, cols, vals, offsets, levels = [], [], [], [0], []
-        for lv in range(level):
-            parts = self._stored[lv]
-            if parts:
-                r = np.concatenate([p[0] for p in parts]).astype(np.int64)
-                b = np.concatenate([p[1] for p in parts]).astype(np.int64)
-                v = np.concatenate([p[2] for p in parts])
-                rows.append(r)
-                cols.append(b + offsets[-1])
-                vals.append(v)
-                levels.append(lv)
-                offsets.append(offsets[-1] + self.grids[lv].n_blocks)
-        if not rows:
+        levels = [lv for lv in range(level) if lv in self._sealed]
+        if not levels:
             return
-        r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        shape = (self.n_rows, offsets[-1])
-        mats = [sp.csr_array((v[:, k], (r, c)), shape=shape) for k in range(self.channels)]
-        self._pred = (mats, levels)
+        parents = {lv: parent_of_blocks(self.grids[lv - 1], self.grids[lv]) for lv in range(levels[0] + 1, level + 1)}
+        self._pred = (levels, parents)
 
     # -- ask / observe --------------------------------------------------------------
     def next_pattern(self) -> np.ndarray | None:
@@ -226,7 +228,7 @@ class AdaptivePlan(Plan):
         rows, blocks = self._rows[lo:hi], self._blocks[lo:hi]
         vals = y[rows].astype(np.float64)
         if self._pred is not None and rows.size:
-            vals -= self._predicted(i)[rows]
+            vals -= self._predicted(i, rows)
         self._classify(rows, blocks, vals)
         self.frames_observed += 1
         self._frame_in_level += 1
@@ -236,14 +238,27 @@ class AdaptivePlan(Plan):
             self._finish_level()
         self.last_observe_s = time.perf_counter() - t0
 
-    def _predicted(self, colour: int) -> np.ndarray:
-        """(n_rows, C) light of the coarser stored entries under this frame's pattern."""
-        mats, levels = self._pred
-        pattern = (self._colour == colour)[self._block_of_pixel].reshape(self.projector_shape)
-        frac = np.concatenate([
-            self.grids[lv].block_sums(pattern)[:, 0] / self.grids[lv].block_areas() for lv in levels
-        ])
-        return np.stack([m @ frac for m in mats], axis=1)
+    def _predicted(self, colour: int, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), C) light of the coarser stored entries under this frame's pattern.
+
+        The lit fraction of every coarser block comes from the lit area of its
+        current-level blocks (exact integer sums), each row's entries are added in
+        (level, block) order: the same numbers as the pattern's block sums and a CSR
+        product over all stored levels.
+        """
+        levels, parents = self._pred
+        grid = self.grids[self.level]
+        area = np.where(self._colour == colour, grid.block_areas(), 0).astype(np.float64)
+        frac = {}
+        for lv in range(self.level - 1, levels[0] - 1, -1):
+            area = np.bincount(parents[lv + 1], weights=area, minlength=self.grids[lv].n_blocks)
+            if lv in self._sealed:
+                frac[lv] = area / self.grids[lv].block_areas()
+        acc = np.zeros((rows.size, self.channels))
+        for lv in levels:
+            indptr, blocks, values = self._sealed[lv]
+            K.accumulate_rows(indptr, blocks, values, frac[lv], rows, acc)
+        return acc
 
     def _classify(self, rows, blocks, vals) -> None:
         thr = self.threshold
@@ -345,7 +360,11 @@ class AdaptivePlan(Plan):
             levels = []
             if self.hierarchical:
                 for lv, parts in enumerate(self._stored[:-1]):
-                    m = _collect(parts, lo, hi, (n_cam, self.grids[lv].n_blocks), self.channels)
+                    shape_lv = (n_cam, self.grids[lv].n_blocks)
+                    if lv in self._sealed:
+                        m = _sealed_rows(self._sealed[lv], lo, hi, shape_lv)
+                    else:
+                        m = _collect(parts, lo, hi, shape_lv, self.channels)
                     if m is not None:
                         levels.append(TransportLevel(self.grids[lv], m))
             m = _collect(self._final, lo, hi, (n_cam, n_proj), self.channels)
@@ -362,6 +381,24 @@ class AdaptivePlan(Plan):
             }
             out.append(Transport(shape, self.projector_shape, tuple(levels), meta))
         return out
+
+
+def _sealed_rows(sealed, lo, hi, shape) -> SparseTransport | None:
+    """Rows lo..hi of a sealed level (sorted, unique) as :func:`_collect` would give them."""
+    indptr, blocks, values = sealed
+    s, e = int(indptr[lo]), int(indptr[hi])
+    if s == e:
+        return None
+    ip = indptr[lo:hi + 1] - s
+    b, v = blocks[s:e], values[s:e]
+    keep = np.any(v != 0, axis=1)
+    if not keep.all():
+        row = np.repeat(np.arange(shape[0]), np.diff(ip))
+        ip = np.zeros(shape[0] + 1, np.int64)
+        np.cumsum(np.bincount(row[keep], minlength=shape[0]), out=ip[1:])
+        b, v = b[keep], v[keep]
+    return SparseTransport(shape=shape, indptr=ip.astype(np.int64), indices=b.astype(np.int32),
+                           data=v.astype(np.float32))
 
 
 def _collect(parts, lo, hi, shape, channels) -> SparseTransport | None:

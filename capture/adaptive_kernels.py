@@ -35,6 +35,8 @@ __all__ = [
     "preset_used",
     "counting_order_desc",
     "bucket_by_colour",
+    "group_rows",
+    "accumulate_rows",
     "child_counts",
     "warm_up",
 ]
@@ -341,6 +343,54 @@ def bucket_by_colour(indptr, members, colour, n_colours):  # pragma: no cover - 
     return out_r, out_b, bounds
 
 
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def group_rows(rows, blocks, n_rows):  # pragma: no cover - compiled
+    """Pairs grouped by row, ascending block within a row (counting sort + per-row sorts).
+
+    returns (indptr (n_rows + 1,) int64, perm int64): pair ``perm[p]`` is the p-th in
+    (row, block) order; (row, block) pairs are unique.
+    """
+    indptr = np.zeros(n_rows + 1, np.int64)
+    for i in range(rows.shape[0]):
+        indptr[rows[i] + 1] += 1
+    for r in range(n_rows):
+        indptr[r + 1] += indptr[r]
+    pos = indptr[:-1].copy()
+    perm = np.empty(rows.shape[0], np.int64)
+    for i in range(rows.shape[0]):
+        perm[pos[rows[i]]] = i
+        pos[rows[i]] += 1
+    for r in range(n_rows):
+        s = indptr[r]
+        e = indptr[r + 1]
+        if e - s > 32:
+            seg = perm[s:e].copy()
+            perm[s:e] = seg[np.argsort(blocks[seg], kind="mergesort")]
+        elif e - s > 1:  # insertion sort by block
+            for i in range(s + 1, e):
+                v = perm[i]
+                key = blocks[v]
+                j = i - 1
+                while j >= s and blocks[perm[j]] > key:
+                    perm[j + 1] = perm[j]
+                    j -= 1
+                perm[j + 1] = v
+    return indptr, perm
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def accumulate_rows(indptr, blocks, values, frac, rows, acc):  # pragma: no cover - compiled
+    """``acc[j, c] += Σ_p values[p, c] · frac[blocks[p]]`` over row ``rows[j]``'s entries,
+    added one at a time in stored order (as a CSR matrix–vector product sums them)."""
+    nc = values.shape[1]
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        for p in range(indptr[r], indptr[r + 1]):
+            f = frac[blocks[p]]
+            for c in range(nc):
+                acc[j, c] += values[p, c] * f
+
+
 _warm = False
 
 
@@ -368,4 +418,6 @@ def warm_up() -> None:
     group_by_parent(np.array([0], i32), np.array([0], i32), 1)
     bucket_by_colour(indptr, m, np.zeros(2, i64), 1)
     counting_order_desc(np.array([1, 0], i32), np.array([0, 1], i64), 1)
+    gptr, perm = group_rows(np.array([1, 0], i32), np.array([0, 1], i32), 2)
+    accumulate_rows(gptr, m[:2], np.zeros((2, 1)), np.zeros(2), np.array([0], i32), np.zeros((1, 1)))
     _warm = True
