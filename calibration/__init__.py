@@ -13,6 +13,7 @@ Modules, one job each:
 - ``mirrors``: planar mirror planes and virtual cameras
 - ``handeye``: robot-mounted cameras (ur-rtde poses), degenerate-motion checks
 - ``gantry``: the axis model C(p) = C0 + A p
+- ``refine``: reprojection refinement with outlier rejection (hand-eye, gantry)
 - ``models``: transforms (4x4 ↔ mrcal rt), model files, horizontal flips
 - ``report``: report.json / report.md and PNG plots (residuals, uncertainty)
 - ``record``: the per-position calibration record the field store keeps
