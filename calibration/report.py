@@ -122,7 +122,7 @@ def plot_uncertainty(path: str | os.PathLike, model, *, title: str, distance_m: 
     if observations is not None:
         o = np.asarray(observations).reshape(-1, 3)
         o = o[o[:, 2] > 0]
-        ax.plot(o[:, 0], o[:, 1], ",", color="cyan", alpha=0.4)
+        ax.plot(o[:, 0], o[:, 1], ".", color="cyan", markersize=1.5, alpha=0.5, label="observed corners")
     fig.colorbar(im, ax=ax, label="worst-direction stdev (px)")
     where = "at infinity" if distance_m is None else f"at {distance_m:g} m"
     ax.set_title(f"{title}: projection uncertainty {where}")
