@@ -146,6 +146,9 @@ class CalibrationRecord:
         if not isinstance(cams, list):
             raise SchemaError("calibration record 'cameras' must be a list")
         proj = d.get("projector")
+        if isinstance(proj, dict) and "cam_from_world" not in proj and "proj_from_world" in proj:
+            # the field store names the projector's pose proj_from_world
+            proj = {**{k: v for k, v in proj.items() if k != "proj_from_world"}, "cam_from_world": proj["proj_from_world"]}
         return cls(
             tuple(ViewCalibration.from_dict(c) for c in cams),
             None if proj is None else ViewCalibration.from_dict(proj),
