@@ -206,7 +206,7 @@ def seed_scale_problem(camera, patterns, rng=0):
     return truth, m, ens, y, layout, imgs
 
 
-def timing(quick: bool, workers: int) -> None:
+def timing(quick: bool, workers: int, ours: bool = True, peers: bool = True) -> None:
     camera = (120, 160) if quick else (480, 640)
     patterns = 128
     t0 = time.perf_counter()
@@ -227,7 +227,21 @@ def timing(quick: bool, workers: int) -> None:
 
     sub = np.arange(0, n_rows, max(1, n_rows // 2048))[:2048]
 
-    # ours, all rows
+    if ours:
+        timing_ours(y, ens, layout, imgs, m, camera, patterns, workers, sub, results, err_rows)
+    if peers:
+        timing_peers(y, ens, m, patterns, workers, sub, results)
+    print(f"\n| solver | wall time, all rows | minutes | CPU s / {workers} cores (min) | matrix error (sample) |")
+    print("|---|---|---|---|---|")
+    for label, t, cpu, e in results:
+        c = "—" if cpu is None else f"{cpu / workers / 60:.2f}"
+        print(f"| {label} | {t:.0f} s | {t / 60:.2f} | {c} | {e:.4f} |")
+    print("\nSeed's Table I at 128 patterns: proposed 5.36 min (GPU), conventional ROMP 18.22 min (GPU), "
+          "212.9 min (multithreaded CPU).")
+
+
+def timing_ours(y, ens, layout, imgs, m, camera, patterns, workers, sub, results, err_rows) -> None:
+    n_rows = y.shape[0]
     spec = SolverSpec(algorithm="romp", b=10, iterations=5, max_support=50)
     t0 = time.perf_counter()
     rec = recover_rows(y, ens, spec, executor=f"processes:{workers}", workers=workers, block_rows=4096)
@@ -254,8 +268,27 @@ def timing(quick: bool, workers: int) -> None:
           f"(strip assignment {t_strips:.1f} s in the main process), worker CPU + strips {cpu:.0f} s "
           f"(/ {workers} cores = {cpu / workers / 60:.2f} min); matrix error on the sample {results[-1][3]:.4f}", flush=True)
 
+
+
+def timing_peers(y, ens, m, patterns, workers, sub, results) -> None:
+    n_rows = y.shape[0]
     phi = ens.signs().astype(np.float64)
     ysub = y[sub].astype(np.float64)
+    # ours on the same subset, at the same moment (same machine load as the peers)
+    from reflectance6d.executors import open_executor
+
+    spec = SolverSpec(algorithm="romp", b=10, iterations=5, max_support=50)
+    with open_executor(f"processes:{workers}", preload=["capture.cs.batched"]) as ex:
+        recover_rows(y[: 8 * workers], ens, spec, executor=ex, block_rows=8)  # start the pool, warm the caches
+        t0 = time.perf_counter()
+        rec = recover_rows(y[sub], ens, spec, executor=ex, block_rows=-(-sub.size // workers))
+        dt = time.perf_counter() - t0
+    est = rec.matrix.channel(0).toarray()
+    e = float(np.linalg.norm(est - m[sub].toarray()) / np.linalg.norm(m[sub].toarray()))
+    total = dt / sub.size * n_rows
+    results.append((f"this project, conventional ROMP b=10 it=5, {workers} processes ({sub.size}-row subset, extrapolated)", total, rec.diagnostics["worker_cpu_s"] / sub.size * n_rows, e))
+    print(f"- this project on the same {sub.size}-row subset, {workers} processes (pool started before): {dt:.1f} s -> "
+          f"{total:.0f} s = {total / 60:.1f} min extrapolated; matrix error {e:.4f}", flush=True)
     try:
         import spams
 
@@ -296,18 +329,12 @@ def timing(quick: bool, workers: int) -> None:
     except ImportError:
         print("- scikit-learn not installed (run with `uv run --group bench`): skipped")
 
-    print(f"\n| solver | wall time, all rows | minutes | CPU s / {workers} cores (min) | matrix error (sample) |")
-    print("|---|---|---|---|---|")
-    for label, t, cpu, e in results:
-        c = "—" if cpu is None else f"{cpu / workers / 60:.2f}"
-        print(f"| {label} | {t:.0f} s | {t / 60:.2f} | {c} | {e:.4f} |")
-    print("\nSeed's Table I at 128 patterns: proposed 5.36 min (GPU), conventional ROMP 18.22 min (GPU), "
-          "212.9 min (multithreaded CPU).")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("accuracy", "timing", "all"), default="all")
+    ap.add_argument("--part", choices=("accuracy", "timing", "peers", "all"), default="all",
+                    help="peers: the timing problem with the peer solvers only")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
@@ -316,6 +343,8 @@ def main() -> None:
         accuracy(args.quick)
     if args.part in ("timing", "all"):
         timing(args.quick, args.workers)
+    if args.part == "peers":
+        timing(args.quick, args.workers, ours=False)
 
 
 if __name__ == "__main__":
