@@ -24,6 +24,7 @@ at the noise level of ``m`` ± differences (see ``CSRompPlan._stop_norm``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from concurrent.futures import Executor
@@ -32,10 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from reflectance6d.errors import ConfigError, SamplingWarning
+from reflectance6d.executors import open_executor
 from reflectance6d.transport import Transport
 
 from ..plan import Method, Plan, register_method
-from .batched import RecoveredRows, SolverSpec, recover_rows
+from .batched import RecoveredRows, SolverSpec, executor_spec, recover_rows
 from .multiline import strip_responses
 from .patterns import BernoulliEnsemble, MultilineLayout
 
@@ -155,6 +157,8 @@ class _CSPlan(Plan):
         self._y = [np.zeros((n, s.patterns, channels), np.float32) for n in n_cams]
         self._positive: list[np.ndarray] | None = None
         self.warnings: list[str] = []
+        # the solver settings, and any warning about too few patterns, before any frame
+        self.spec = self._spec()
 
     def _layout(self) -> MultilineLayout | None:
         return None
@@ -202,12 +206,11 @@ class _CSPlan(Plan):
         self.warnings.append(msg)
         warnings.warn(msg, SamplingWarning, stacklevel=3)
 
-    def _recover(self, k: int, spec: SolverSpec) -> RecoveredRows:
+    def _recover(self, k: int, spec: SolverSpec, executor) -> RecoveredRows:
         s = self.settings
         return recover_rows(
-            self._y[k], self.ensemble, spec, executor=self._executor or s.executor, workers=s.workers,
-            block_rows=s.block_rows, progress=s.progress, label=f"{self.method_name} camera {k}",
-            **self._multiline_inputs(k),
+            self._y[k], self.ensemble, spec, executor=executor, block_rows=s.block_rows,
+            progress=s.progress, label=f"{self.method_name} camera {k}", **self._multiline_inputs(k),
         )
 
     def _multiline_inputs(self, k: int) -> dict:
@@ -216,19 +219,26 @@ class _CSPlan(Plan):
     def result(self):
         if self._next < self._total:
             raise ConfigError(f"result() called after {self._next} of {self._total} frames")
-        spec = self._spec()
+        spec = self.spec
+        s = self.settings
+        if self._executor is not None:
+            ctx = contextlib.nullcontext(self._executor)
+        else:  # one executor for every camera (one pool start for a mirror array's views)
+            n_blocks = sum(-(-h * w // s.block_rows) for h, w in self.camera_shapes)
+            ctx = open_executor(executor_spec(s.executor, s.workers, n_blocks), preload=["capture.cs.batched"])
         out = []
-        for k, shape in enumerate(self.camera_shapes):
-            rec = self._recover(k, spec)
-            meta = self._meta(spec, rec)
-            if rec.hit_cap.mean() > 0.01:
-                self._warn(
-                    f"{int(rec.hit_cap.sum())} of {rec.hit_cap.size} rows of camera {k} reached the support cap "
-                    f"of {spec.cap} non-zeros with the residual above the noise level: their reflectance "
-                    f"functions need more than {self.settings.patterns} patterns (or a larger b/iterations)"
-                )
-            meta["warnings"] = list(self.warnings)
-            out.append(Transport.flat(rec.matrix, shape, self.projector_shape, meta))
+        with ctx as ex:
+            for k, shape in enumerate(self.camera_shapes):
+                rec = self._recover(k, spec, ex)
+                meta = self._meta(spec, rec)
+                if rec.hit_cap.mean() > 0.01:
+                    self._warn(
+                        f"{int(rec.hit_cap.sum())} of {rec.hit_cap.size} rows of camera {k} reached the support cap "
+                        f"of {spec.cap} non-zeros with the residual above the noise level: their reflectance "
+                        f"functions need more than {s.patterns} patterns (or a larger b/iterations)"
+                    )
+                meta["warnings"] = list(self.warnings)
+                out.append(Transport.flat(rec.matrix, shape, self.projector_shape, meta))
         return out
 
     def _meta(self, spec: SolverSpec, rec: RecoveredRows) -> dict:

@@ -136,6 +136,14 @@ def test_too_few_patterns_warn_and_stay_bounded():
         capture(rig, "cs-precomputed", dict(patterns=16))
 
 
+def test_the_too_few_patterns_warning_comes_before_any_frame():
+    from capture.plan import get_method
+
+    m = get_method("cs-romp")
+    with pytest.warns(SamplingWarning, match="use at least 100 patterns"):
+        m.plan((16, 16), [(8, 8)], settings=m.settings_from_dict(dict(patterns=32, b=10, iterations=5)))
+
+
 def test_no_warning_when_patterns_suffice():
     truth = synthetic_transport((8, 8), (16, 16), footprint=2, rng=6)
     with warnings.catch_warnings():
