@@ -69,6 +69,9 @@ class SolverSpec:
     drop_tol : relative orthogonal remainder below which a column counts as collinear
     nonnegative : constrain coefficients to be ≥ 0 (see :func:`romp.romp_batch`)
     batch_rows : rows per vectorised batch inside a task
+    fallback_cap, flood_ratio : "precomputed" rows whose ℓ1 norm exceeds
+        ``flood_ratio ×`` their floodlit response are solved again with at most
+        ``fallback_cap`` non-zeros (0 = never); needs the ``flood`` input
     """
 
     algorithm: str = "romp"
@@ -81,6 +84,8 @@ class SolverSpec:
     drop_tol: float = 1e-2
     nonnegative: bool = False
     batch_rows: int = 128
+    fallback_cap: int = 0
+    flood_ratio: float = 1.5
 
     def __post_init__(self) -> None:
         if self.algorithm not in ("romp", "precomputed"):
@@ -107,6 +112,7 @@ class _Task:
     h: np.ndarray | None = None  # (rows, n_h) float32 strip responses (precomputed)
     v: np.ndarray | None = None  # (rows, n_v)
     layout: MultilineLayout | None = None
+    flood: np.ndarray | None = None  # (rows,) floodlit response (precomputed plausibility check)
 
 
 @dataclass
@@ -118,6 +124,7 @@ class _Solved:
     norm: np.ndarray  # (rows,) float64
     hit_cap: np.ndarray  # (rows,) bool
     initial_size: np.ndarray  # (rows,) int32 (0 for "romp")
+    fallback_rows: int = 0  # precomputed rows redone on a smaller support
     cpu_s: float = 0.0  # CPU seconds the task took in its worker
     wall_s: float = 0.0  # wall seconds the task took in its worker
 
@@ -153,6 +160,7 @@ def _solve_block(task: _Task) -> _Solved:
     spec = task.spec
     n_rows = task.y.shape[0]
     parts: list = []
+    n_fallback = 0
     init_sizes = np.zeros(n_rows, np.int32)
     for s in range(0, n_rows, spec.batch_rows):
         e = min(n_rows, s + spec.batch_rows)
@@ -167,6 +175,8 @@ def _solve_block(task: _Task) -> _Solved:
             init = initial_support(task.h[s:e], task.v[s:e], task.layout, max_pixels=spec.max_initial)
             init_sizes[s:e] = np.count_nonzero(init >= 0, axis=1)
             res = precomputed_batch(y, sens, init, b=spec.b, cycles=spec.iterations, **common)
+            if task.flood is not None and spec.fallback_cap:
+                n_fallback += _plausible(res, y, sens, init, task.flood[s:e], spec, common)
         parts.append(res)
     width = max((p.indices.shape[1] for p in parts), default=0)
     C = task.y.shape[2]
@@ -184,7 +194,41 @@ def _solve_block(task: _Task) -> _Solved:
         norm=np.concatenate([p.norm for p in parts]) if parts else np.zeros(0),
         hit_cap=np.concatenate([p.hit_cap for p in parts]) if parts else np.zeros(0, bool),
         initial_size=init_sizes,
+        fallback_rows=n_fallback,
     )
+
+
+def _plausible(res, y, sens, init, flood, spec: SolverSpec, common: dict) -> int:
+    """Redo implausible precomputed rows on a smaller support; returns how many.
+
+    Transport is non-negative, so a row's ℓ1 norm equals its floodlit response
+    (the sum of its horizontal multiline images: every projector pixel is lit once).
+    A least-squares solution far above it (``flood_ratio`` times, plus the noise
+    stop) oscillates in sign: its support was wrong and too large for the patterns
+    to pin down. Such rows are solved again with the first ``fallback_cap − b``
+    initial columns (those with the largest ``A``) and the same ROMP cycle, where
+    least squares has a noise gain of about 1 (``K ≤ m / 2``), and non-negative
+    (the physical prior the check is built on).
+    """
+    l1 = np.abs(res.values).sum(axis=1).mean(axis=1)
+    bad = np.flatnonzero(l1 > spec.flood_ratio * np.maximum(flood, 0.0) + spec.stop_norm)
+    if bad.size == 0:
+        return 0
+    k0 = max(0, spec.fallback_cap - spec.b * spec.iterations)
+    opts = dict(common, max_support=spec.fallback_cap, nonnegative=True)
+    sub = precomputed_batch(y[bad], sens, init[bad, :k0], b=spec.b, cycles=spec.iterations, **opts)
+    w = sub.indices.shape[1]
+    if w > res.indices.shape[1]:
+        pad = w - res.indices.shape[1]
+        res.indices = np.pad(res.indices, ((0, 0), (0, pad)), constant_values=-1)
+        res.values = np.pad(res.values, ((0, 0), (0, pad), (0, 0)))
+    res.indices[bad] = -1
+    res.values[bad] = 0.0
+    res.indices[bad, :w] = sub.indices
+    res.values[bad, :w] = sub.values
+    res.residual[bad] = sub.residual
+    res.hit_cap[bad] = sub.hit_cap
+    return int(bad.size)
 
 
 def _to_csr(indices: np.ndarray, values: np.ndarray, n_cols: int) -> SparseTransport:
@@ -251,6 +295,7 @@ def recover_rows(
     h: np.ndarray | None = None,
     v: np.ndarray | None = None,
     layout: MultilineLayout | None = None,
+    flood: np.ndarray | None = None,
     executor: Executor | str = "serial",
     workers: int = 0,
     block_rows: int = 4096,
@@ -264,6 +309,7 @@ def recover_rows(
     sensing : the Bernoulli ensemble (rebuilt from its seed in the workers) or an
         explicit (m, n) sensing matrix
     h, v : (n_rows, n_h), (n_rows, n_v) strip responses for "precomputed"
+    flood : (n_rows,) floodlit response of every row (the plausibility check)
     executor : an Executor (e.g. a Dask client's ``get_executor()``; BLAS is limited
         to one thread per task unless it is a serial one), or a spec string:
         "auto" (see :func:`executor_spec`) or one of :mod:`reflectance6d.executors`
@@ -302,10 +348,10 @@ def recover_rows(
         ctx = contextlib.nullcontext(executor)
     with ctx as ex:
         blas = None if isinstance(ex, SerialExecutor) else 1
-        return _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols, on_block, progress, label)
+        return _drive(y, sensing, spec, h, v, layout, flood, ex, blas, starts, block_rows, n_cols, on_block, progress, label)
 
 
-def _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols, on_block, progress, label) -> RecoveredRows:
+def _drive(y, sensing, spec, h, v, layout, flood, ex, blas, starts, block_rows, n_cols, on_block, progress, label) -> RecoveredRows:
     n_rows = y.shape[0]
     y32 = y.astype(np.float32, copy=False)
 
@@ -316,6 +362,7 @@ def _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols,
             h=None if h is None else np.ascontiguousarray(h[s:e], np.float32),
             v=None if v is None else np.ascontiguousarray(v[s:e], np.float32),
             layout=layout,
+            flood=None if flood is None else np.ascontiguousarray(flood[s:e], np.float64),
         )
 
     solved: dict[int, _Solved] = {}
@@ -355,6 +402,7 @@ def _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols,
     init = np.concatenate([p.initial_size for p in parts]) if parts else np.zeros(0, np.int32)
     diag = {
         "blocks": len(parts),
+        "fallback_rows": int(sum(p.fallback_rows for p in parts)),
         "worker_cpu_s": float(sum(p.cpu_s for p in parts)),
         "worker_wall_s": float(sum(p.wall_s for p in parts)),
     }
@@ -363,7 +411,8 @@ def _drive(y, sensing, spec, h, v, layout, ex, blas, starts, block_rows, n_cols,
 
 def _strip_arrays(s: _Solved) -> _Solved:
     """Keep only the per-row diagnostics of a block once its CSR piece exists."""
-    return _Solved(s.start, s.indices[:, :0], s.values[:, :0], s.residual, s.norm, s.hit_cap, s.initial_size, s.cpu_s, s.wall_s)
+    return _Solved(s.start, s.indices[:, :0], s.values[:, :0], s.residual, s.norm, s.hit_cap, s.initial_size,
+                   s.fallback_rows, s.cpu_s, s.wall_s)
 
 
 def _concat_rows(pieces: list[SparseTransport], n_cols: int, channels: int) -> SparseTransport:

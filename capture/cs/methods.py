@@ -118,6 +118,10 @@ class CSPrecomputedSettings(_Common):
     relative_threshold : binarisation relative to each pixel's peak strip response
     max_initial : most initial non-zeros per row (the seed: 50)
     b : columns added by the ROMP cycle; cycles : ROMP cycles (the seed: 1)
+    plausibility : redo rows whose ℓ1 norm exceeds 1.5 × their floodlit response (the
+        sum of the horizontal multiline images) with at most ``patterns // 2``
+        non-zeros: a wrong initial support that nearly fills the patterns' degrees of
+        freedom otherwise amplifies errors (not in the seed)
     Other fields as in :class:`CSRompSettings`.
     """
 
@@ -129,6 +133,7 @@ class CSPrecomputedSettings(_Common):
     max_initial: int = 50
     b: int = 5
     cycles: int = 1
+    plausibility: bool = True
 
 
 class _CSPlan(Plan):
@@ -317,6 +322,7 @@ class CSPrecomputedPlan(CSRompPlan):
             algorithm="precomputed", b=s.b, iterations=s.cycles, max_support=cap,
             max_initial=min(s.max_initial, cap), stop_norm=self._stop_norm(), drop_tol=s.drop_tol,
             nonnegative=s.nonnegative, batch_rows=s.batch_rows,
+            fallback_cap=min(cap, identification_cap(s.patterns)) if s.plausibility else 0,
         )
 
     def _multiline_inputs(self, k: int) -> dict:
@@ -331,7 +337,8 @@ class CSPrecomputedPlan(CSRompPlan):
             )
             for d, imgs in ((0, self._multi[k][:nh]), (1, self._multi[k][nh:]))
         ]
-        return {"h": hv[0], "v": hv[1], "layout": self.layout}
+        flood = self._multi[k][:nh].astype(np.float64).sum(axis=0)  # every projector row lit once
+        return {"h": hv[0], "v": hv[1], "layout": self.layout, "flood": flood}
 
     def _meta(self, spec, rec):
         meta = super()._meta(spec, rec)

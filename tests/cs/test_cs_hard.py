@@ -150,3 +150,28 @@ def test_no_warning_when_patterns_suffice():
         warnings.simplefilter("error", SamplingWarning)
         res = capture(rig_from_transports([truth]), "cs-romp", dict(patterns=64, b=3, iterations=3))
     assert res.transports[0].meta["warnings"] == []
+
+
+def test_precomputed_plausibility_check_repairs_rows_with_a_wrong_support():
+    # 20 % of the rows have 60 random non-zeros: their multiline support is wrong and
+    # nearly fills the 32 patterns' degrees of freedom
+    truth = synthetic_transport((12, 16), (16, 16), footprint=2, dense_fraction=0.2, dense_nnz=60, rng=7)
+    rig = rig_from_transports([truth])
+    dense_rows = np.diff(truth.levels[0].matrix.indptr) >= 60
+    errs = {}
+    for check in (False, True):
+        est = capture(rig, "cs-precomputed", dict(patterns=32, plausibility=check)).transports[0]
+        a = est.levels[0].matrix.to_dense()[:, :, 0]
+        b = truth.levels[0].matrix.to_dense()[:, :, 0]
+        assert np.all(np.isfinite(a))
+        errs[check] = (
+            np.linalg.norm(a[dense_rows] - b[dense_rows]) / np.linalg.norm(b[dense_rows]),
+            np.linalg.norm(a[~dense_rows] - b[~dense_rows]) / np.linalg.norm(b[~dense_rows]),
+        )
+        if check:
+            assert est.meta["recovery"]["fallback_rows"] > 0
+    # the check halves the error of the wrong rows (measured 3.24 -> 1.66; an empty row
+    # would score 1.0, so they are still not recovered) and does not hurt the sparse ones
+    assert errs[True][0] < 0.6 * errs[False][0]
+    assert errs[True][0] < 2.0
+    assert errs[True][1] <= errs[False][1] + 0.02
