@@ -43,6 +43,9 @@ class IntrinsicsSettings:
         LENSMODEL_OPENCV8 can run away to k ~ 1e4 with focal errors of several %)
     min_views : fewest usable board views per camera
     min_corners : fewest corners that make a view usable
+    min_tilt_deg : a camera's most tilted board view must turn the board at least this
+        far from facing the camera; with every board fronto-parallel the focal length is
+        unobservable (a wrong focal fits as well as the right one), so this is refused
     """
 
     lensmodel: str = "LENSMODEL_OPENCV8"
@@ -52,6 +55,7 @@ class IntrinsicsSettings:
     regularization: bool = True
     min_views: int = 5
     min_corners: int = 12
+    min_tilt_deg: float = 10.0
 
 
 @dataclass
@@ -157,6 +161,30 @@ def _check_inputs(observations, indices_frame_camera, imagersizes, settings, nam
     return np.ascontiguousarray(obs), np.ascontiguousarray(idx), good, order
 
 
+def _check_board_tilts(idx, rt_cam_ref, rt_ref_frame, min_tilt_deg: float, names) -> None:
+    """Refuse a camera whose seeded board poses are all nearly fronto-parallel.
+
+    idx : (Nobs, 2) (frame, camera); rt_cam_ref : (Ncam − 1, 6); rt_ref_frame : (Nframes, 6)
+    The tilt of a view is the angle between the board normal and the camera's optical axis.
+    """
+    import mrcal
+
+    tilts: dict[int, float] = {}
+    for frame, cam in idx:
+        rt = rt_ref_frame[frame] if cam == 0 else mrcal.compose_rt(rt_cam_ref[cam - 1], rt_ref_frame[frame])
+        normal_in_cam = mrcal.R_from_r(rt[:3])[:, 2]
+        tilt = float(np.degrees(np.arccos(min(1.0, abs(normal_in_cam[2])))))
+        tilts[int(cam)] = max(tilts.get(int(cam), 0.0), tilt)
+    for cam, tilt in sorted(tilts.items()):
+        if tilt < min_tilt_deg:
+            name = names[cam] if names else f"camera {cam}"
+            raise CalibrationError(
+                f"{name}: every board view is within {tilt:.1f}° of facing the camera (need one tilted at least "
+                f"{min_tilt_deg:g}°); the focal length cannot be told from the distance that way. Add views with "
+                f"the board turned 20–45° about its horizontal and vertical axes"
+            )
+
+
 def calibrate_cameras(
     observations: np.ndarray,
     indices_frame_camera: np.ndarray,
@@ -196,6 +224,7 @@ def calibrate_cameras(
         imagersizes=imagersizes, focal_estimate=focal, indices_frame_camera=idx,
         observations=obs, object_spacing=board.square_m,
     )
+    _check_board_tilts(idx, rt_cam_ref, rt_ref_frame, settings.min_tilt_deg, names)
     ifce = np.concatenate([idx, idx[:, (1,)] - 1], axis=1).astype(np.int32)
     common = dict(
         observations_board=obs,

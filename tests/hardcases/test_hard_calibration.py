@@ -41,10 +41,10 @@ def pose(rvec, centre):
     return T
 
 
-def _cameras(obs):
+def _cameras(obs, settings=None):
     n = len(obs)
     return intrinsics.calibrate_cameras(np.asarray(obs), np.stack([np.arange(n), np.zeros(n, int)], axis=1),
-                                        [(W, H)], BOARD, settings=PINHOLE)
+                                        [(W, H)], BOARD, settings=settings or PINHOLE)
 
 
 # ----------------------------------------------------------------- few boards
@@ -85,19 +85,21 @@ def test_fronto_parallel_boards_show_their_degeneracy_in_the_uncertainty():
     # boards all parallel to the image plane leave the focal length unobservable; what
     # the user gets must say so: the projection uncertainty the calibration report maps
     report = pytest.importorskip("calibration.report")
-    solve, _ = _cameras(_fronto_parallel())
+    import dataclasses
+
+    solve, _ = _cameras(_fronto_parallel(), dataclasses.replace(PINHOLE, min_tilt_deg=0.0))  # solve it anyway
     _, _, unc = report.uncertainty_grid(solve.model(0))
     tilted, _ = _cameras(_tilted_views(6, np.random.default_rng(2)))
     _, _, unc_ok = report.uncertainty_grid(tilted.model(0))
     assert np.nanmax(unc) > 10 * np.nanmax(unc_ok)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: six fronto-parallel boards are accepted silently (focal 1448 px for "
-                   "500 px, rms 0.18 px); reported to the lead in the issue-7 report")
 def test_fronto_parallel_boards_are_refused_or_bounded():
+    # (six fronto-parallel boards used to be accepted silently: focal 1448 px for 500 px)
     try:
         solve, _ = _cameras(_fronto_parallel())
-    except CalibrationError:
+    except CalibrationError as exc:
+        assert "facing the camera" in str(exc) and "20–45°" in str(exc)
         return
     fx = solve.optimization_inputs["intrinsics"][0][0]
     assert abs(fx / 500 - 1) < 0.05
