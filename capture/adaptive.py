@@ -54,7 +54,7 @@ from reflectance6d.transport import SparseTransport, Transport, TransportLevel, 
 
 from . import adaptive_kernels as K
 from .adaptive_grid import child_maps, parent_of_blocks, pixel_of_single_block, single_pixel_blocks
-from .coloring import Owners, greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
+from .coloring import Cliques, Owners, greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
 from .plan import Method, Plan, check_frames, register_method
 
 __all__ = ["AdaptiveSettings", "AdaptivePlan", "AdaptivePixel", "AdaptiveHierarchical"]
@@ -111,9 +111,9 @@ class AdaptivePlan(Plan):
             raise ConfigError(f"{self.n_rows} camera pixels x {self.grids[-1].n_blocks} projector pixels: "
                               "indices must fit in int32")
         K.warm_up()  # compiled kernels loaded before the first frame
-        # per level: lists of (rows, blocks, values) while the level runs, then one CSR
+        # per level: a _Store of (rows, blocks, values) while the level runs, then one CSR
         # by camera row (_sealed[level] = (indptr, blocks, values)); full resolution apart
-        self._stored: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in self.grids]
+        self._stored: list[_Store | None] = [None for _ in self.grids]
         self._sealed: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._final: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._requests: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -130,7 +130,7 @@ class AdaptivePlan(Plan):
     # -- level set-up ---------------------------------------------------------------
     def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray, requests=None) -> None:
         """Candidates for ``level``: row ``k`` holds ``blocks[indptr[k]:indptr[k + 1]]``
-        (int32, ascending); ``requests`` : (rows, parents) whose children they are."""
+        (int32, ascending); ``requests`` : list of (rows, parents) whose children they are."""
         t0 = time.perf_counter()
         self.level = level
         grid = self.grids[level]
@@ -138,8 +138,10 @@ class AdaptivePlan(Plan):
             self._done = True
             return
         self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
-        cl_indptr, cl_blocks = unique_cliques_csr(indptr, blocks)
-        colour = self._color(cl_indptr, cl_blocks, grid, self._owners(level, indptr, blocks, requests))
+        if self.hierarchical:
+            self._stored[level] = _Store(blocks.size, self.channels)
+        cliques = unique_cliques_csr(indptr, blocks)
+        colour = self._color(cliques, grid, self._owners(level, indptr, blocks, requests))
         active = np.zeros(grid.n_blocks, bool)
         active[blocks] = True
         colour[~active] = -1
@@ -165,37 +167,41 @@ class AdaptivePlan(Plan):
         def make() -> Owners:
             if not made:
                 coarse, fine = self.grids[level - 1], self.grids[level]
-                ptr, own = K.group_by_parent(requests[0], requests[1], coarse.n_blocks)
+                ptr = np.zeros(coarse.n_blocks + 1, np.int64)
+                for r, b in requests:
+                    K.count_rows(b, ptr)
+                np.cumsum(ptr, out=ptr)
+                own = np.empty(int(ptr[-1]), np.int32)
+                pos = ptr[:-1].copy()
+                for r, b in requests:  # the pixels of every parent (a counting sort)
+                    K.scatter_by_key(b, r, pos, own)
                 made.append(Owners(indptr, blocks, parent_of_blocks(coarse, fine), ptr, own))
             return made[0]
 
         return make
 
-    def _color(self, cl_indptr, cl_blocks, grid, owners=None) -> np.ndarray:
+    def _color(self, cliques: Cliques, grid, owners=None) -> np.ndarray:
         how = self.settings.coloring
         if how == "greedy":
-            return greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, owners=owners)[0]
-        lat = lattice_color_csr(cl_indptr, cl_blocks, grid.grid_shape, owners=owners)
-        if how == "lattice" or cl_blocks.size == 0:
+            return greedy_color_csr(cliques, grid.n_blocks, owners=owners)[0]
+        lat = lattice_color_csr(cliques, grid.grid_shape, owners=owners)
+        if how == "lattice" or cliques.n == 0:
             return lat[0]
         # the largest clique is a lower bound: a lattice that reaches it is optimal
-        if lat[1] <= int(np.diff(cl_indptr).max()):
+        if lat[1] <= int(cliques.sizes().max()):
             return lat[0]
         # the greedy colouring is only of use with fewer colours than the lattice's
-        greedy = greedy_color_csr(cl_indptr, cl_blocks, grid.n_blocks, limit=lat[1] - 1, owners=owners)
+        greedy = greedy_color_csr(cliques, grid.n_blocks, limit=lat[1] - 1, owners=owners)
         return lat[0] if greedy is None else greedy[0]
 
     def _seal(self, level: int) -> None:
         """The entries stored at a finished level as one CSR by camera row."""
-        parts = self._stored[level]
-        if not parts:
+        store = self._stored[level]
+        if not store:
             return
-        r = np.concatenate([p[0] for p in parts]).astype(np.int32, copy=False)
-        b = np.concatenate([p[1] for p in parts]).astype(np.int32, copy=False)
-        v = np.concatenate([p[2] for p in parts])
-        self._stored[level] = []
-        indptr, perm = K.group_rows(r, b, self.n_rows)
-        self._sealed[level] = (indptr, b[perm], v[perm])
+        rows, blocks, values = store.arrays()
+        self._sealed[level] = K.group_pieces(rows, blocks, values, store.offsets(), self.n_rows, 4096)
+        self._stored[level] = None
 
     def _build_prediction(self, level: int) -> None:
         """The coarser stored levels and block maps for subtract_stored."""
@@ -270,7 +276,7 @@ class AdaptivePlan(Plan):
             keep_final = final & nonzero
             store = ~final & ~above & nonzero
             if store.any():
-                self._stored[self.level].append((rows[store], blocks[store], vals[store]))
+                self._stored[self.level].append(rows[store], blocks[store], vals[store])
         else:
             keep_final = final & above
             cull = ~final & ~above & nonzero
@@ -292,27 +298,40 @@ class AdaptivePlan(Plan):
             self._requests = []
             self._done = True
             return
-        r = np.concatenate([q[0] for q in self._requests])
-        b = np.concatenate([q[1] for q in self._requests])
-        v = np.concatenate([q[2] for q in self._requests])
-        self._requests = []
+        parts = [(q[0], q[1]) for q in self._requests]
         gx, fgx, cy0, ny, cx0, nx = child_maps(self.grids[level], self.grids[level + 1])
-        n_child = K.child_counts(b, gx, ny, nx)
-        per_row = np.bincount(r, weights=n_child, minlength=self.n_rows)
-        if per_row.max() > self.settings.max_candidates or per_row.sum() > self.settings.max_pairs:
+        # children per row (a counting sort's counts, over the per-frame pieces)
+        indptr = np.zeros(self.n_rows + 1, np.int64)
+        for r, b in parts:
+            K.count_children(r, b, gx, ny, nx, indptr)
+        if indptr[1:].max() > self.settings.max_candidates or indptr.sum() > self.settings.max_pairs:
+            r = np.concatenate([q[0] for q in self._requests])
+            b = np.concatenate([q[1] for q in self._requests])
+            v = np.concatenate([q[2] for q in self._requests])
+            n_child = K.child_counts(b, gx, ny, nx)
             keep = self._within_bounds(r, v.max(axis=1), n_child)
             if not keep.all():
                 stop = ~keep
                 self.capped_pixels += int(np.unique(r[stop]).size)
                 if self.hierarchical:
-                    self._stored[level].append((r[stop], b[stop], v[stop]))
+                    o = np.flatnonzero(stop)
+                    o = o[np.argsort(r[o], kind="stable")]  # a piece: rows ascending
+                    self._stored[level].append(r[o], b[o], v[o])
                 else:
                     self.culled_entries += int(stop.sum())
                     self.culled_energy += v[stop].sum(axis=0)
-                r, b = r[keep], b[keep]
+                parts = [(r[keep], b[keep])]
+                indptr = np.zeros(self.n_rows + 1, np.int64)
+                K.count_children(parts[0][0], parts[0][1], gx, ny, nx, indptr)
+        self._requests = []
         # the children of every kept request, grouped by row, ascending in each
-        indptr, child = K.expand_group(r, b, gx, fgx, cy0, ny, cx0, nx, self.n_rows)
-        self._start_level(level + 1, indptr, child, (r, b))
+        np.cumsum(indptr, out=indptr)
+        child = np.empty(int(indptr[-1]), np.int32)
+        pos = indptr[:-1].copy()
+        for r, b in parts:
+            K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
+        K.sort_segments(indptr, child)
+        self._start_level(level + 1, indptr, child, parts)
 
     def _within_bounds(self, rows, strength, n_child) -> np.ndarray:
         """(n,) bool: which requested blocks may be subdivided within the bounds.
@@ -359,12 +378,12 @@ class AdaptivePlan(Plan):
             n_cam = int(hi - lo)
             levels = []
             if self.hierarchical:
-                for lv, parts in enumerate(self._stored[:-1]):
+                for lv, store in enumerate(self._stored[:-1]):
                     shape_lv = (n_cam, self.grids[lv].n_blocks)
                     if lv in self._sealed:
                         m = _sealed_rows(self._sealed[lv], lo, hi, shape_lv)
                     else:
-                        m = _collect(parts, lo, hi, shape_lv, self.channels)
+                        m = _collect([store.arrays()] if store else [], lo, hi, shape_lv, self.channels)
                     if m is not None:
                         levels.append(TransportLevel(self.grids[lv], m))
             m = _collect(self._final, lo, hi, (n_cam, n_proj), self.channels)
@@ -381,6 +400,38 @@ class AdaptivePlan(Plan):
             }
             out.append(Transport(shape, self.projector_shape, tuple(levels), meta))
         return out
+
+
+class _Store:
+    """The entries stored at one level while it runs: per-frame pieces (rows ascending
+    in each) copied one after another into arrays made once for the level's candidate
+    pairs (an upper bound; capacity never written costs no memory)."""
+
+    def __init__(self, capacity: int, channels: int):
+        self.rows = np.empty(capacity, np.int32)
+        self.blocks = np.empty(capacity, np.int32)
+        self.values = np.empty((capacity, channels))
+        self._ends = [0]
+
+    def __bool__(self) -> bool:
+        return self._ends[-1] > 0
+
+    def append(self, rows, blocks, values) -> None:
+        n0 = self._ends[-1]
+        n1 = n0 + rows.size
+        if n1 > self.rows.size:  # not reached: stored and stopped pairs are distinct candidates
+            grow = max(n1, 2 * self.rows.size)
+            self.rows, self.blocks = np.resize(self.rows, grow), np.resize(self.blocks, grow)
+            self.values = np.resize(self.values, (grow, self.values.shape[1]))
+        self.rows[n0:n1], self.blocks[n0:n1], self.values[n0:n1] = rows, blocks, values
+        self._ends.append(n1)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = self._ends[-1]
+        return self.rows[:n], self.blocks[:n], self.values[:n]
+
+    def offsets(self) -> np.ndarray:
+        return np.asarray(self._ends, np.int64)
 
 
 def _sealed_rows(sealed, lo, hi, shape) -> SparseTransport | None:

@@ -1,16 +1,20 @@
 """Compiled (numba) passes of the adaptive planner's level change.
 
 At a 1024×768 projector and a 640×480 camera the last levels hold ~5·10⁶ candidate
-(camera pixel, block) pairs; the level change (children of the requested blocks, clique
-merge, colouring, one bucket of pairs per frame) is a handful of linear passes over
-them, and the greedy colouring is inherently sequential. numpy needed sorts of the
-whole pair list and tens of Jones–Plassmann rounds for these (5–28 s on the shared
-2-core machine); the loops below do each step in one or two passes.
+(camera pixel, block) pairs (2·10⁷ in a diffusely lit scene); the level change
+(children of the requested blocks, clique merge, colouring, one bucket of pairs per
+frame, the stored entries as one CSR) is a handful of linear passes over them, and the
+greedy colouring is inherently sequential. numpy needed sorts of the whole pair list
+and tens of Jones–Plassmann rounds for these (5–28 s on the shared 2-core machine); the
+loops below do each step in one or two passes, and read the per-frame pieces where
+they lie instead of concatenating them (fresh memory costs about as much as the work
+here: every new page is a page fault).
 
 Everything here is deterministic and equals the vectorised formulation it replaced
 (kept in the docstrings): the planner's plan is still a pure function of its
-observations. Candidate lists are CSR-like: ``indptr`` (int64, one entry per owner + 1)
-and ``members`` (int32 block indices, ascending within an owner).
+observations. Lists are CSR-like: ``indptr`` (int64, one entry per owner + 1) and
+``members`` (int32 block indices, ascending within an owner); a list of *cliques* is a
+selection ``sel`` (int64) of its owners.
 
 Compiled once per machine (``cache=True``, numba's on-disk cache); :func:`warm_up`
 loads them, and :class:`capture.adaptive.AdaptivePlan` calls it when it is built, so
@@ -23,21 +27,26 @@ import numba
 import numpy as np
 
 __all__ = [
-    "expand_group",
+    "count_children",
+    "scatter_children",
+    "child_counts",
+    "count_rows",
+    "scatter_entries",
+    "scatter_by_key",
+    "sort_segments",
+    "sort_segments_rows",
+    "group_pieces",
     "row_hashes",
     "gather_segments",
     "clique_extents",
-    "lattice_duplicates",
+    "lattice_unfix",
     "clique_degrees",
-    "greedy_color",
-    "owners_by_visit",
-    "group_by_parent",
-    "preset_used",
     "counting_order_desc",
+    "owners_by_visit",
+    "preset_used",
+    "greedy_color",
     "bucket_by_colour",
-    "group_rows",
     "accumulate_rows",
-    "child_counts",
     "warm_up",
 ]
 
@@ -46,6 +55,8 @@ _M2 = np.uint64(0xBF58476D1CE4E5B9)
 _M3 = np.uint64(0x94D049BB133111EB)
 _FULL = np.uint64(0xFFFFFFFFFFFFFFFF)
 _ONE = np.uint64(1)
+# Ciura's Shell-sort gaps (extended): insertion sort for segments of up to 4 elements
+_GAPS = np.array([1, 4, 10, 23, 57, 132, 301, 701, 1750, 4375, 10937, 27343, 68359, 170897, 427243], np.int64)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -58,23 +69,61 @@ def _mix(x, salt):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
+def _first_gap(n):  # pragma: no cover - compiled
+    k = 0
+    while k + 1 < _GAPS.shape[0] and _GAPS[k + 1] < n:
+        k += 1
+    return k
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
 def _sort_segment(a, s, e):  # pragma: no cover - compiled
-    """Sort a[s:e] ascending in place (insertion sort for short segments)."""
-    if e - s <= 32:
-        for i in range(s + 1, e):
+    """Sort a[s:e] ascending in place without allocating (Shell sort)."""
+    k = _first_gap(e - s)
+    while k >= 0:
+        gap = _GAPS[k]
+        for i in range(s + gap, e):
             v = a[i]
-            j = i - 1
-            while j >= s and a[j] > v:
-                a[j + 1] = a[j]
-                j -= 1
-            a[j + 1] = v
-    else:
-        a[s:e] = np.sort(a[s:e])
+            j = i
+            while j - gap >= s and a[j - gap] > v:
+                a[j] = a[j - gap]
+                j -= gap
+            a[j] = v
+        k -= 1
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _sort_segment_rows(a, values, s, e):  # pragma: no cover - compiled
+    """Sort a[s:e] ascending in place (keys unique), moving the rows of ``values`` along."""
+    nc = values.shape[1]
+    tmp = np.empty(nc, values.dtype)
+    k = _first_gap(e - s)
+    while k >= 0:
+        gap = _GAPS[k]
+        for i in range(s + gap, e):
+            v = a[i]
+            for c in range(nc):
+                tmp[c] = values[i, c]
+            j = i
+            while j - gap >= s and a[j - gap] > v:
+                a[j] = a[j - gap]
+                for c in range(nc):
+                    values[j, c] = values[j - gap, c]
+                j -= gap
+            a[j] = v
+            for c in range(nc):
+                values[j, c] = tmp[c]
+        k -= 1
+
+
+# -- the next level's candidates, the stored entries, the pixels of each parent ------
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def child_counts(parents, gx, ny, nx):  # pragma: no cover - compiled
-    """(n,) int64 number of children (1, 2 or 4) of each parent block."""
+    """(n,) int64 number of children (1, 2 or 4) of each parent block.
+
+    ny (nx): number of child rows (columns) of every coarse block row (column)."""
     out = np.empty(parents.shape[0], np.int64)
     for i in range(parents.shape[0]):
         by = parents[i] // gx
@@ -84,37 +133,117 @@ def child_counts(parents, gx, ny, nx):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def expand_group(rows, parents, gx, fgx, cy0, ny, cx0, nx, n_rows):  # pragma: no cover - compiled
-    """Children of every requested (row, parent) pair, grouped by row.
-
-    = ``which, child = expand_children(parents, coarse, fine)`` followed by
-    ``lexsort((child, rows[which]))``: returns (indptr (n_rows + 1,) int64, children
-    int32 ascending within each row). cy0/ny (cx0/nx): first child row (column) and
-    number of children rows (columns) of every coarse block row (column).
-    """
-    indptr = np.zeros(n_rows + 1, np.int64)
+def count_children(rows, parents, gx, ny, nx, cnt):  # pragma: no cover - compiled
+    """cnt[row + 1] += number of children of the parent, for every requested pair."""
     for i in range(rows.shape[0]):
         by = parents[i] // gx
         bx = parents[i] - by * gx
-        indptr[rows[i] + 1] += min(ny[by], 2) * min(nx[bx], 2)
-    for i in range(n_rows):
-        indptr[i + 1] += indptr[i]
-    pos = indptr[:-1].copy()
-    out = np.empty(indptr[n_rows], np.int32)
+        cnt[rows[i] + 1] += min(ny[by], 2) * min(nx[bx], 2)
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def scatter_children(rows, parents, gx, fgx, cy0, ny, cx0, nx, pos, out):  # pragma: no cover - compiled
+    """Write the children (fine-grid indices) of every requested pair at ``pos[row]``
+    (advanced). cy0 (cx0): first child row (column) of every coarse block row (column)."""
     for i in range(rows.shape[0]):
         r = rows[i]
         by = parents[i] // gx
         bx = parents[i] - by * gx
         y0 = cy0[by]
         x0 = cx0[bx]
+        k = pos[r]
         for iy in range(min(ny[by], 2)):
             for ix in range(min(nx[bx], 2)):
-                out[pos[r]] = (y0 + iy) * fgx + x0 + ix
-                pos[r] += 1
+                out[k] = (y0 + iy) * fgx + x0 + ix
+                k += 1
+        pos[r] = k
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def count_rows(rows, cnt):  # pragma: no cover - compiled
+    """cnt[row + 1] += 1 for every entry."""
+    for i in range(rows.shape[0]):
+        cnt[rows[i] + 1] += 1
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def scatter_entries(rows, blocks, values, pos, out_b, out_v):  # pragma: no cover - compiled
+    """Write every entry's block and values at ``pos[row]`` (advanced)."""
+    nc = values.shape[1]
+    for i in range(rows.shape[0]):
+        k = pos[rows[i]]
+        out_b[k] = blocks[i]
+        for c in range(nc):
+            out_v[k, c] = values[i, c]
+        pos[rows[i]] = k + 1
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def scatter_by_key(keys, items, pos, out):  # pragma: no cover - compiled
+    """out[pos[key]] = item (pos advanced): a counting sort's scatter."""
+    for i in range(keys.shape[0]):
+        k = pos[keys[i]]
+        out[k] = items[i]
+        pos[keys[i]] = k + 1
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def sort_segments(indptr, a):  # pragma: no cover - compiled
+    """Sort every owner's segment of ``a`` ascending."""
+    for r in range(indptr.shape[0] - 1):
+        if indptr[r + 1] - indptr[r] > 1:
+            _sort_segment(a, indptr[r], indptr[r + 1])
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def sort_segments_rows(indptr, a, values):  # pragma: no cover - compiled
+    """Sort every owner's segment of ``a`` ascending (unique keys), values alongside."""
+    for r in range(indptr.shape[0] - 1):
+        if indptr[r + 1] - indptr[r] > 1:
+            _sort_segment_rows(a, values, indptr[r], indptr[r + 1])
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def group_pieces(rows, blocks, values, offsets, n_rows, chunk):  # pragma: no cover - compiled
+    """Entries of several pieces (rows ascending within each piece ``offsets[k]:
+    offsets[k + 1]``, (row, block) unique overall) as one CSR by row, ascending block
+    within a row: (indptr, blocks int32, values).
+
+    Rows are gathered ``chunk`` at a time from every piece, so the writes stay within a
+    small window (a plain scatter touches a new cache line per entry).
+    """
+    n = rows.shape[0]
+    nc = values.shape[1]
+    indptr = np.zeros(n_rows + 1, np.int64)
+    for i in range(n):
+        indptr[rows[i] + 1] += 1
+    for r in range(n_rows):
+        indptr[r + 1] += indptr[r]
+    pos = indptr[:-1].copy()
+    out_b = np.empty(n, np.int32)
+    out_v = np.empty((n, nc), values.dtype)
+    n_pieces = offsets.shape[0] - 1
+    cur = offsets[:-1].copy()
+    for c1 in range(chunk, n_rows + chunk, chunk):
+        for k in range(n_pieces):
+            i = cur[k]
+            e = offsets[k + 1]
+            while i < e and rows[i] < c1:
+                r = rows[i]
+                d = pos[r]
+                out_b[d] = blocks[i]
+                for c in range(nc):
+                    out_v[d, c] = values[i, c]
+                pos[r] = d + 1
+                i += 1
+            cur[k] = i
     for r in range(n_rows):
         if indptr[r + 1] - indptr[r] > 1:
-            _sort_segment(out, indptr[r], indptr[r + 1])
-    return indptr, out
+            _sort_segment_rows(out_b, out_v, indptr[r], indptr[r + 1])
+    return indptr, out_b, out_v
+
+
+# -- cliques -------------------------------------------------------------------------
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
@@ -153,15 +282,15 @@ def gather_segments(indptr, members, sel):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def clique_extents(indptr, members, gx):  # pragma: no cover - compiled
+def clique_extents(indptr, members, sel, gx):  # pragma: no cover - compiled
     """(ey, ex): number of block rows / columns spanned by each clique."""
-    n = indptr.shape[0] - 1
+    n = sel.shape[0]
     ey = np.empty(n, np.int64)
     ex = np.empty(n, np.int64)
     for q in range(n):
         y0 = x0 = 1 << 62
         y1 = x1 = -1
-        for p in range(indptr[q], indptr[q + 1]):
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
             b = members[p]
             by = b // gx
             bx = b - by * gx
@@ -175,31 +304,33 @@ def clique_extents(indptr, members, gx):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def lattice_duplicates(indptr, members, colour, n_colours):  # pragma: no cover - compiled
-    """(n_incidences,) bool: the member shares its colour with an earlier member of its
-    clique (= stable sort by ``clique * n_colours + colour`` and compare neighbours)."""
-    n = indptr.shape[0] - 1
-    dup = np.zeros(members.shape[0], np.bool_)
+def lattice_unfix(indptr, members, sel, colour, n_colours, fixed):  # pragma: no cover - compiled
+    """``fixed[b] = -1`` for every member sharing its colour with an earlier member of its
+    clique (= stable sort by ``clique * n_colours + colour``, compare neighbours).
+    Returns the number of such incidences."""
     stamp = np.full(n_colours, -1, np.int64)
-    for q in range(n):
-        for p in range(indptr[q], indptr[q + 1]):
-            c = colour[members[p]]
+    n_dup = 0
+    for q in range(sel.shape[0]):
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
+            b = members[p]
+            c = colour[b]
             if stamp[c] == q:
-                dup[p] = True
+                fixed[b] = -1
+                n_dup += 1
             else:
                 stamp[c] = q
-    return dup
+    return n_dup
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def clique_degrees(indptr, members, n_blocks):  # pragma: no cover - compiled
+def clique_degrees(indptr, members, sel, n_blocks):  # pragma: no cover - compiled
     """(n_blocks,) int64 Σ over the cliques of a block of (clique size − 1), and whether
     the block is in any clique."""
     deg = np.zeros(n_blocks, np.int64)
     inside = np.zeros(n_blocks, np.bool_)
-    for q in range(indptr.shape[0] - 1):
-        s = indptr[q + 1] - indptr[q] - 1
-        for p in range(indptr[q], indptr[q + 1]):
+    for q in range(sel.shape[0]):
+        s = indptr[sel[q] + 1] - indptr[sel[q]] - 1
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
             deg[members[p]] += s
             inside[members[p]] = True
     return deg, inside
@@ -222,26 +353,26 @@ def counting_order_desc(seq, key, max_key):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def owners_by_visit(indptr, members, n_blocks, order):  # pragma: no cover - compiled
-    """The owner sets of every block in ``order``, stored in visiting order (read
+def owners_by_visit(indptr, members, sel, n_blocks, order):  # pragma: no cover - compiled
+    """The cliques of every block in ``order``, stored in visiting order (read
     sequentially by :func:`greedy_color`): (slot (n_blocks,) int32 = position in order
-    or -1, ptr (len(order) + 1,) int64, owners int32)."""
-    n_q = indptr.shape[0] - 1
+    or -1, ptr (len(order) + 1,) int64, cliques int32)."""
     n_o = order.shape[0]
     slot = np.full(n_blocks, -1, np.int32)
     for i in range(n_o):
         slot[order[i]] = i
     ptr = np.zeros(n_o + 1, np.int64)
-    for p in range(members.shape[0]):
-        k = slot[members[p]]
-        if k >= 0:
-            ptr[k + 1] += 1
+    for q in range(sel.shape[0]):
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
+            k = slot[members[p]]
+            if k >= 0:
+                ptr[k + 1] += 1
     for k in range(n_o):
         ptr[k + 1] += ptr[k]
     pos = ptr[:-1].copy()
     own = np.empty(ptr[n_o], np.int32)
-    for q in range(n_q):
-        for p in range(indptr[q], indptr[q + 1]):
+    for q in range(sel.shape[0]):
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
             k = slot[members[p]]
             if k >= 0:
                 own[pos[k]] = q
@@ -250,27 +381,11 @@ def owners_by_visit(indptr, members, n_blocks, order):  # pragma: no cover - com
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def group_by_parent(rows, parents, n_parents):  # pragma: no cover - compiled
-    """Rows grouped by parent block (counting sort): (ptr (n_parents + 1,) int64, rows int32)."""
-    ptr = np.zeros(n_parents + 1, np.int64)
-    for i in range(parents.shape[0]):
-        ptr[parents[i] + 1] += 1
-    for k in range(n_parents):
-        ptr[k + 1] += ptr[k]
-    pos = ptr[:-1].copy()
-    out = np.empty(parents.shape[0], np.int32)
-    for i in range(parents.shape[0]):
-        out[pos[parents[i]]] = rows[i]
-        pos[parents[i]] += 1
-    return ptr, out
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def preset_used(indptr, members, colour, words):  # pragma: no cover - compiled
-    """(n_owners, words) uint64: one bit per colour already given to a member."""
-    used = np.zeros((indptr.shape[0] - 1, words), np.uint64)
-    for q in range(indptr.shape[0] - 1):
-        for p in range(indptr[q], indptr[q + 1]):
+def preset_used(indptr, members, sel, colour, words):  # pragma: no cover - compiled
+    """(len(sel), words) uint64: one bit per colour already given to a member."""
+    used = np.zeros((sel.shape[0], words), np.uint64)
+    for q in range(sel.shape[0]):
+        for p in range(indptr[sel[q]], indptr[sel[q] + 1]):
             c = colour[members[p]]
             if c >= 0:
                 used[q, c >> 6] |= _ONE << np.uint64(c & 63)
@@ -317,6 +432,9 @@ def greedy_color(order, colour, words, limit, used, slot, ptr, own):  # pragma: 
     return True
 
 
+# -- frames ----------------------------------------------------------------------------
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def bucket_by_colour(indptr, members, colour, n_colours):  # pragma: no cover - compiled
     """Pairs (row, member) regrouped by the member's colour, row order kept within one.
@@ -344,41 +462,6 @@ def bucket_by_colour(indptr, members, colour, n_colours):  # pragma: no cover - 
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def group_rows(rows, blocks, n_rows):  # pragma: no cover - compiled
-    """Pairs grouped by row, ascending block within a row (counting sort + per-row sorts).
-
-    returns (indptr (n_rows + 1,) int64, perm int64): pair ``perm[p]`` is the p-th in
-    (row, block) order; (row, block) pairs are unique.
-    """
-    indptr = np.zeros(n_rows + 1, np.int64)
-    for i in range(rows.shape[0]):
-        indptr[rows[i] + 1] += 1
-    for r in range(n_rows):
-        indptr[r + 1] += indptr[r]
-    pos = indptr[:-1].copy()
-    perm = np.empty(rows.shape[0], np.int64)
-    for i in range(rows.shape[0]):
-        perm[pos[rows[i]]] = i
-        pos[rows[i]] += 1
-    for r in range(n_rows):
-        s = indptr[r]
-        e = indptr[r + 1]
-        if e - s > 32:
-            seg = perm[s:e].copy()
-            perm[s:e] = seg[np.argsort(blocks[seg], kind="mergesort")]
-        elif e - s > 1:  # insertion sort by block
-            for i in range(s + 1, e):
-                v = perm[i]
-                key = blocks[v]
-                j = i - 1
-                while j >= s and blocks[perm[j]] > key:
-                    perm[j + 1] = perm[j]
-                    j -= 1
-                perm[j + 1] = v
-    return indptr, perm
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
 def accumulate_rows(indptr, blocks, values, frac, rows, acc):  # pragma: no cover - compiled
     """``acc[j, c] += Σ_p values[p, c] · frac[blocks[p]]`` over row ``rows[j]``'s entries,
     added one at a time in stored order (as a CSR matrix–vector product sums them)."""
@@ -396,28 +479,37 @@ _warm = False
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel for the planner's argument types:
-    int64 offsets, int32 rows and blocks, int64 colours and orders."""
+    int64 offsets, selections, colours and orders; int32 rows, blocks and visit orders;
+    float64 values."""
     global _warm
     if _warm:
         return
     i32, i64 = np.int32, np.int64
     indptr = np.array([0, 2, 3], i64)
     m = np.array([0, 1, 1], i32)
-    edges = np.array([0, 1], i64)
+    sel = np.array([0, 1], i64)
+    one = np.array([0], i32)
     two = np.array([2], i64)
-    expand_group(np.array([0], i32), np.array([0], i32), 1, 2, edges, two, edges, two, 2)
-    child_counts(np.array([0], i32), 1, two, two)
+    edges = np.array([0, 1], i64)
+    cnt = np.zeros(2, i64)
+    child_counts(one, 1, two, two)
+    count_children(one, one, 1, two, two, cnt)
+    scatter_children(one, one, 1, 2, edges, two, edges, two, np.zeros(1, i64), np.zeros(4, i32))
+    count_rows(one, cnt)
+    scatter_entries(one, one, np.zeros((1, 1)), np.zeros(1, i64), np.zeros(1, i32), np.zeros((1, 1)))
+    scatter_by_key(one, one, np.zeros(1, i64), np.zeros(1, i32))
+    sort_segments(indptr, m.copy())
+    sort_segments_rows(indptr, m.copy(), np.zeros((3, 1)))
+    group_pieces(np.array([0, 1], i32), np.array([0, 0], i32), np.zeros((2, 1)), np.array([0, 1, 2], i64), 2, 1)
     row_hashes(indptr, m)
-    gather_segments(indptr, m, np.array([1], i64))
-    clique_extents(indptr, m, 2)
-    lattice_duplicates(indptr, m, np.zeros(2, i64), 1)
-    clique_degrees(indptr, m, 2)
-    order = np.array([1, 0], i32)
-    slot, ptr, own = owners_by_visit(indptr, m, 2, order)
-    greedy_color(order, np.array([-1, -1], i64), 1, 64, preset_used(indptr, m, np.zeros(2, i64), 1), slot, ptr, own)
-    group_by_parent(np.array([0], i32), np.array([0], i32), 1)
-    bucket_by_colour(indptr, m, np.zeros(2, i64), 1)
+    gather_segments(indptr, m, sel)
+    clique_extents(indptr, m, sel, 2)
+    lattice_unfix(indptr, m, sel, np.zeros(2, i64), 1, np.zeros(2, i64))
+    clique_degrees(indptr, m, sel, 2)
     counting_order_desc(np.array([1, 0], i32), np.array([0, 1], i64), 1)
-    gptr, perm = group_rows(np.array([1, 0], i32), np.array([0, 1], i32), 2)
-    accumulate_rows(gptr, m[:2], np.zeros((2, 1)), np.zeros(2), np.array([0], i32), np.zeros((1, 1)))
+    order = np.array([1, 0], i32)
+    slot, ptr, own = owners_by_visit(indptr, m, sel, 2, order)
+    greedy_color(order, np.array([-1, -1], i64), 1, 64, preset_used(indptr, m, sel, np.zeros(2, i64), 1), slot, ptr, own)
+    bucket_by_colour(indptr, m, np.zeros(2, i64), 1)
+    accumulate_rows(indptr, m, np.zeros((3, 1)), np.zeros(2), one, np.zeros((1, 1)))
     _warm = True

@@ -14,8 +14,9 @@ by many blocks — so the graph is kept as its cliques (an incidence list of
 
 Memory is linear in the number of incidences plus one bit per (clique, colour).
 
-The ``*_csr`` functions are the planner's entry points: cliques as ``(indptr, members)``
-(clique ``q`` is ``members[indptr[q]:indptr[q + 1]]``), which saves the conversions.
+The ``*_csr`` functions are the planner's entry points: cliques as :class:`Cliques`, a
+selection of the owners of a CSR list (the camera pixels whose candidate sets are the
+distinct cliques), which saves copying them.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ __all__ = [
     "unique_cliques_csr",
     "greedy_color_csr",
     "lattice_color_csr",
+    "Cliques",
     "Owners",
 ]
 
@@ -61,6 +63,34 @@ def tie_order(n_blocks: int) -> np.ndarray:
     o = np.argsort(_mix(np.arange(n_blocks, dtype=np.uint64), 7), kind="stable").astype(np.int32)
     o.setflags(write=False)
     return o
+
+
+@dataclass(frozen=True)
+class Cliques:
+    """Cliques as selected owners of a CSR list: clique ``q`` is
+    ``members[indptr[sel[q]]:indptr[sel[q] + 1]]`` (int64 indptr and sel, int32 members)."""
+
+    indptr: np.ndarray
+    members: np.ndarray
+    sel: np.ndarray
+
+    @classmethod
+    def from_csr(cls, indptr: np.ndarray, members: np.ndarray) -> "Cliques":
+        indptr = np.asarray(indptr, np.int64)
+        return cls(indptr, members, np.arange(indptr.size - 1, dtype=np.int64))
+
+    @property
+    def n(self) -> int:
+        return int(self.sel.size)
+
+    def sizes(self) -> np.ndarray:
+        return self.indptr[self.sel + 1] - self.indptr[self.sel]
+
+    def incidences(self) -> tuple[np.ndarray, np.ndarray]:
+        """(clique, block) int64 incidences sorted by clique."""
+        ptr, members = K.gather_segments(self.indptr, self.members, self.sel)
+        clique = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(ptr))
+        return clique, members.astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -93,11 +123,6 @@ def _members(block: np.ndarray) -> np.ndarray:
     return block.astype(np.int32)
 
 
-def _incidences(indptr: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    clique = np.repeat(np.arange(indptr.size - 1, dtype=np.int64), np.diff(indptr))
-    return clique, np.asarray(members, np.int64)
-
-
 def unique_cliques(owner: np.ndarray, member: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Merge identical member sets.
 
@@ -115,20 +140,17 @@ def unique_cliques(owner: np.ndarray, member: np.ndarray) -> tuple[np.ndarray, n
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     if np.any(np.diff(owner) < 0):
         raise ShapeError("owner must be sorted ascending")
-    return _incidences(*unique_cliques_csr(_owner_indptr(owner), _members(member)))
+    return unique_cliques_csr(_owner_indptr(owner), _members(member)).incidences()
 
 
-def unique_cliques_csr(indptr: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`unique_cliques` on owners given as CSR ``(indptr, members)``.
-
-    returns (clique indptr, members) of the distinct sets with at least two members,
-    in order of first appearance.
-    """
+def unique_cliques_csr(indptr: np.ndarray, members: np.ndarray) -> Cliques:
+    """:func:`unique_cliques` on owners given as CSR ``(indptr, members)``: the first
+    owner of every distinct set with at least two members, in order."""
     indptr = np.asarray(indptr, np.int64)
     sizes = np.diff(indptr)
     cand = np.flatnonzero(sizes >= 2)
     if cand.size == 0:
-        return np.zeros(1, np.int64), np.zeros(0, members.dtype)
+        return Cliques(indptr, members, np.zeros(0, np.int64))
     h1, h2 = K.row_hashes(indptr, members)
     s, a, b = sizes[cand], h1[cand], h2[cand]
     o = np.argsort(a, kind="stable")
@@ -140,8 +162,7 @@ def unique_cliques_csr(indptr: np.ndarray, members: np.ndarray) -> tuple[np.ndar
         _, first = np.unique(key, axis=0, return_index=True)
     else:  # runs of equal first hash are the distinct sets; o is stable: o[run start] is the first
         first = o[new]
-    first = np.sort(first)
-    return K.gather_segments(indptr, members, cand[first])
+    return Cliques(indptr, members, cand[np.sort(first)])
 
 
 def color_cliques(
@@ -161,14 +182,14 @@ def color_cliques(
     block = np.asarray(block, np.int64)
     if clique.size == 0:
         return np.zeros(n_blocks, np.int64), 1 if n_blocks else 0
-    return greedy_color_csr(_owner_indptr(clique), _members(block), n_blocks, order=order, fixed=fixed)
+    return greedy_color_csr(Cliques.from_csr(_owner_indptr(clique), _members(block)), n_blocks, order=order, fixed=fixed)
 
 
 def greedy_color_csr(
-    indptr: np.ndarray, members: np.ndarray, n_blocks: int, *, order: str = "degree", fixed: np.ndarray | None = None,
+    cliques: Cliques, n_blocks: int, *, order: str = "degree", fixed: np.ndarray | None = None,
     limit: int | None = None, owners: Owners | Callable[[], Owners] | None = None,
 ) -> tuple[np.ndarray, int] | None:
-    """:func:`color_cliques` on cliques given as CSR ``(indptr, members)``.
+    """:func:`color_cliques` on :class:`Cliques`.
 
     limit : give up (return None) as soon as the colouring needs more than ``limit``
         colours, e.g. when only a colouring with at most ``limit`` colours is of use
@@ -176,15 +197,15 @@ def greedy_color_csr(
         caller has the blocks' owner sets at hand; else they are the cliques, found by
         transposing the incidence list. The result is the same.
     """
-    indptr = np.asarray(indptr, np.int64)
+    indptr, members, sel = cliques.indptr, cliques.members, cliques.sel
     colour = np.zeros(n_blocks, np.int64)
-    if members.size == 0:
+    if sel.size == 0:
         return colour, 1 if n_blocks else 0
     if members.min() < 0 or members.max() >= n_blocks:
         raise ShapeError(f"block index out of range [0, {n_blocks}): {members.min()}..{members.max()}")
     if order not in ("degree", "index", "hash"):
         raise ValueError(f"order={order!r} is not 'degree', 'index' or 'hash'")
-    degree, inside = K.clique_degrees(indptr, members, n_blocks)
+    degree, inside = K.clique_degrees(indptr, members, sel, n_blocks)
     colour[inside] = -1
     max_colours = int(min(degree.max() + 1, n_blocks)) + 1
     if fixed is not None:
@@ -205,15 +226,18 @@ def greedy_color_csr(
             else:
                 seq = seq[np.argsort(-degree[seq], kind="stable")]
     if owners is None:
-        o_indptr, o_members = indptr, members
-        slot, ptr, own = K.owners_by_visit(indptr, members, n_blocks, seq)
+        o_indptr, o_members, o_sel = indptr, members, sel
+        slot, ptr, own = K.owners_by_visit(indptr, members, sel, n_blocks, seq)
     else:
         o = owners() if callable(owners) else owners
         o_indptr, o_members, slot, ptr, own = o.indptr, o.members, o.slot, o.ptr, o.own
+        o_sel = None
     if fixed is not None:
-        used = K.preset_used(o_indptr, o_members, colour, words)
+        if o_sel is None:
+            o_sel = np.arange(o_indptr.size - 1, dtype=np.int64)
+        used = K.preset_used(o_indptr, o_members, o_sel, colour, words)
     else:  # no member has a colour yet
-        used = np.zeros((o_indptr.size - 1, words), np.uint64)
+        used = np.zeros((o_indptr.size - 1 if o_sel is None else o_sel.size, words), np.uint64)
     if not K.greedy_color(seq, colour, words, np.iinfo(np.int64).max if limit is None else limit, used, slot, ptr, own):
         return None
     return colour, int(colour.max()) + 1
@@ -235,35 +259,33 @@ def lattice_color_cliques(
     gy, gx = (int(v) for v in grid_shape)
     if clique.size == 0:
         return np.zeros(gy * gx, np.int64), 1 if gy * gx else 0
-    return lattice_color_csr(_owner_indptr(clique), _members(block), grid_shape, repair_order=repair_order)
+    return lattice_color_csr(Cliques.from_csr(_owner_indptr(clique), _members(block)), grid_shape, repair_order=repair_order)
 
 
 def lattice_color_csr(
-    indptr: np.ndarray, members: np.ndarray, grid_shape: tuple[int, int], *, repair_order: str = "degree",
+    cliques: Cliques, grid_shape: tuple[int, int], *, repair_order: str = "degree",
     owners: Owners | Callable[[], Owners] | None = None,
 ) -> tuple[np.ndarray, int]:
-    """:func:`lattice_color_cliques` on cliques given as CSR ``(indptr, members)``
-    (``owners`` as for :func:`greedy_color_csr`, used by the repair)."""
+    """:func:`lattice_color_cliques` on :class:`Cliques` (``owners`` as for
+    :func:`greedy_color_csr`, used by the repair)."""
+    indptr, members, sel = cliques.indptr, cliques.members, cliques.sel
     gy, gx = (int(v) for v in grid_shape)
     n_blocks = gy * gx
-    if members.size == 0:
+    if sel.size == 0:
         return np.zeros(n_blocks, np.int64), 1 if n_blocks else 0
-    indptr = np.asarray(indptr, np.int64)
-    ey, ex = K.clique_extents(indptr, members, gx)
+    ey, ex = K.clique_extents(indptr, members, sel, gx)
     # periods covering 99 % of the cliques; the rest is repaired
     py = int(min(np.quantile(ey, 0.99, method="higher"), gy))
     px = int(min(np.quantile(ex, 0.99, method="higher"), gx))
     colour = ((np.arange(gy, dtype=np.int64) % py)[:, None] * px + (np.arange(gx, dtype=np.int64) % px)[None, :]).ravel()
     # clique members sharing a colour: keep the first, re-colour the others
-    dup = K.lattice_duplicates(indptr, members, colour, py * px)
-    inside = np.zeros(n_blocks, bool)
-    inside[members] = True
-    inside = np.flatnonzero(inside)
-    if not dup.any():
-        return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside], minlength=py * px)))
     fixed = colour.copy()
-    fixed[members[dup]] = -1
-    colour, _ = greedy_color_csr(indptr, members, n_blocks, order=repair_order, fixed=fixed, owners=owners)
+    n_dup = K.lattice_unfix(indptr, members, sel, colour, py * px, fixed)
+    _, inside = K.clique_degrees(indptr, members, sel, n_blocks)
+    inside = np.flatnonzero(inside)
+    if not n_dup:
+        return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside], minlength=py * px)))
+    colour, _ = greedy_color_csr(cliques, n_blocks, order=repair_order, fixed=fixed, owners=owners)
     return _compact(colour, inside), int(np.count_nonzero(np.bincount(colour[inside])))
 
 
