@@ -139,7 +139,7 @@ class AdaptivePlan(Plan):
             return
         self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
         if self.hierarchical:
-            self._stored[level] = _Store(blocks.size, self.channels)
+            self._stored[level] = _Store()
         cliques = unique_cliques_csr(indptr, blocks)
         colour = self._color(cliques, grid, self._owners(level, indptr, blocks, requests))
         active = np.zeros(grid.n_blocks, bool)
@@ -199,8 +199,7 @@ class AdaptivePlan(Plan):
         store = self._stored[level]
         if not store:
             return
-        rows, blocks, values = store.arrays()
-        self._sealed[level] = K.group_pieces(rows, blocks, values, store.offsets(), self.n_rows, 4096)
+        self._sealed[level] = store.seal(self.n_rows)
         self._stored[level] = None
 
     def _build_prediction(self, level: int) -> None:
@@ -403,35 +402,26 @@ class AdaptivePlan(Plan):
 
 
 class _Store:
-    """The entries stored at one level while it runs: per-frame pieces (rows ascending
-    in each) copied one after another into arrays made once for the level's candidate
-    pairs (an upper bound; capacity never written costs no memory)."""
+    """The entries stored at one level while it runs: per-frame pieces, rows ascending
+    in each."""
 
-    def __init__(self, capacity: int, channels: int):
-        self.rows = np.empty(capacity, np.int32)
-        self.blocks = np.empty(capacity, np.int32)
-        self.values = np.empty((capacity, channels))
-        self._ends = [0]
+    def __init__(self):
+        self.pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def __bool__(self) -> bool:
-        return self._ends[-1] > 0
+        return bool(self.pieces)
 
     def append(self, rows, blocks, values) -> None:
-        n0 = self._ends[-1]
-        n1 = n0 + rows.size
-        if n1 > self.rows.size:  # not reached: stored and stopped pairs are distinct candidates
-            grow = max(n1, 2 * self.rows.size)
-            self.rows, self.blocks = np.resize(self.rows, grow), np.resize(self.blocks, grow)
-            self.values = np.resize(self.values, (grow, self.values.shape[1]))
-        self.rows[n0:n1], self.blocks[n0:n1], self.values[n0:n1] = rows, blocks, values
-        self._ends.append(n1)
+        if rows.size:
+            self.pieces.append((np.ascontiguousarray(rows, np.int32), np.ascontiguousarray(blocks, np.int32),
+                                np.ascontiguousarray(values, np.float64)))
+
+    def seal(self, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One CSR by row: (indptr, blocks, values), ascending block within a row."""
+        return K.group_pieces(*(K.typed_list(p[k] for p in self.pieces) for k in range(3)), n_rows, 4096)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = self._ends[-1]
-        return self.rows[:n], self.blocks[:n], self.values[:n]
-
-    def offsets(self) -> np.ndarray:
-        return np.asarray(self._ends, np.int64)
+        return tuple(np.concatenate([p[k] for p in self.pieces]) for k in range(3))
 
 
 def _sealed_rows(sealed, lo, hi, shape) -> SparseTransport | None:

@@ -36,6 +36,7 @@ __all__ = [
     "sort_segments",
     "sort_segments_rows",
     "group_pieces",
+    "typed_list",
     "row_hashes",
     "gather_segments",
     "clique_extents",
@@ -204,36 +205,41 @@ def sort_segments_rows(indptr, a, values):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def group_pieces(rows, blocks, values, offsets, n_rows, chunk):  # pragma: no cover - compiled
-    """Entries of several pieces (rows ascending within each piece ``offsets[k]:
-    offsets[k + 1]``, (row, block) unique overall) as one CSR by row, ascending block
-    within a row: (indptr, blocks int32, values).
+def group_pieces(rows, blocks, values, n_rows, chunk):  # pragma: no cover - compiled
+    """Entries given as pieces (typed lists of arrays; rows ascending within a piece,
+    (row, block) unique overall) as one CSR by row, ascending block within a row:
+    (indptr, blocks int32, values).
 
     Rows are gathered ``chunk`` at a time from every piece, so the writes stay within a
     small window (a plain scatter touches a new cache line per entry).
     """
-    n = rows.shape[0]
-    nc = values.shape[1]
+    n_pieces = len(rows)
+    nc = values[0].shape[1]
     indptr = np.zeros(n_rows + 1, np.int64)
-    for i in range(n):
-        indptr[rows[i] + 1] += 1
+    for k in range(n_pieces):
+        rk = rows[k]
+        for i in range(rk.shape[0]):
+            indptr[rk[i] + 1] += 1
     for r in range(n_rows):
         indptr[r + 1] += indptr[r]
+    n = indptr[n_rows]
     pos = indptr[:-1].copy()
     out_b = np.empty(n, np.int32)
-    out_v = np.empty((n, nc), values.dtype)
-    n_pieces = offsets.shape[0] - 1
-    cur = offsets[:-1].copy()
+    out_v = np.empty((n, nc), np.float64)
+    cur = np.zeros(n_pieces, np.int64)
     for c1 in range(chunk, n_rows + chunk, chunk):
         for k in range(n_pieces):
+            rk = rows[k]
+            bk = blocks[k]
+            vk = values[k]
             i = cur[k]
-            e = offsets[k + 1]
-            while i < e and rows[i] < c1:
-                r = rows[i]
+            e = rk.shape[0]
+            while i < e and rk[i] < c1:
+                r = rk[i]
                 d = pos[r]
-                out_b[d] = blocks[i]
+                out_b[d] = bk[i]
                 for c in range(nc):
-                    out_v[d, c] = values[i, c]
+                    out_v[d, c] = vk[i, c]
                 pos[r] = d + 1
                 i += 1
             cur[k] = i
@@ -241,6 +247,14 @@ def group_pieces(rows, blocks, values, offsets, n_rows, chunk):  # pragma: no co
         if indptr[r + 1] - indptr[r] > 1:
             _sort_segment_rows(out_b, out_v, indptr[r], indptr[r + 1])
     return indptr, out_b, out_v
+
+
+def typed_list(arrays) -> numba.typed.List:
+    """A numba typed list of the given arrays (for :func:`group_pieces`)."""
+    out = numba.typed.List()
+    for a in arrays:
+        out.append(a)
+    return out
 
 
 # -- cliques -------------------------------------------------------------------------
@@ -500,7 +514,8 @@ def warm_up() -> None:
     scatter_by_key(one, one, np.zeros(1, i64), np.zeros(1, i32))
     sort_segments(indptr, m.copy())
     sort_segments_rows(indptr, m.copy(), np.zeros((3, 1)))
-    group_pieces(np.array([0, 1], i32), np.array([0, 0], i32), np.zeros((2, 1)), np.array([0, 1, 2], i64), 2, 1)
+    group_pieces(typed_list([np.array([0, 1], i32)]), typed_list([np.array([0, 0], i32)]),
+                 typed_list([np.zeros((2, 1))]), 2, 1)
     row_hashes(indptr, m)
     gather_segments(indptr, m, sel)
     clique_extents(indptr, m, sel, 2)
