@@ -40,6 +40,12 @@ Additions to the seed, each a setting:
 
 The plan is a deterministic function of the frames it observed (stable sorts, fixed
 hashes), so replaying a journal into a fresh plan reproduces it.
+
+Cost: the level change (children, clique merge, colouring, frame buckets, sealing the
+stored entries into one CSR by camera row) runs as compiled linear passes
+(:mod:`capture.adaptive_kernels`, loaded when the plan is made); a frame's own work
+touches only that frame's candidate pairs and, with ``subtract_stored``, the stored
+entries of its rows.
 """
 
 from __future__ import annotations
@@ -52,9 +58,9 @@ import numpy as np
 from reflectance6d.errors import ConfigError, ShapeError
 from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
 
-from . import adaptive_kernels as K
 from .adaptive_grid import child_maps, parent_of_blocks, pixel_of_single_block, single_pixel_blocks
 from .coloring import Cliques, Owners, greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
+from .coloring import kernels as K  # compiled kernels, loaded when the first plan is made
 from .plan import Method, Plan, check_frames, register_method
 
 __all__ = ["AdaptiveSettings", "AdaptivePlan", "AdaptivePixel", "AdaptiveHierarchical"]

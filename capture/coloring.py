@@ -29,7 +29,18 @@ import numpy as np
 
 from reflectance6d.errors import ShapeError
 
-from . import adaptive_kernels as K
+
+class _Kernels:
+    """:mod:`capture.adaptive_kernels`, imported (with numba) on first use, so importing
+    the capture methods stays cheap."""
+
+    def __getattr__(self, name):
+        from . import adaptive_kernels
+
+        return getattr(adaptive_kernels, name)
+
+
+K = kernels = _Kernels()
 
 __all__ = [
     "unique_cliques",
