@@ -47,7 +47,7 @@ def expand_children(parents: np.ndarray, coarse: BlockGrid, fine: BlockGrid) -> 
 
 
 def child_maps(coarse: BlockGrid, fine: BlockGrid) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What :func:`capture.adaptive_kernels.expand_group` needs to find children:
+    """What :func:`capture.adaptive_kernels.scatter_children` needs to find children:
     (coarse gx, fine gx, first child row of each coarse block row, its number of child
     rows, first child column of each coarse block column, its number of child columns)."""
     y0 = np.searchsorted(fine.y_edges, coarse.y_edges[:-1])
