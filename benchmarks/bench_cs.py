@@ -258,16 +258,19 @@ def timing_ours(y, ens, layout, imgs, m, camera, patterns, workers, sub, results
     h = strip_responses(imgs[:nh], layout, 0, camera, assign="kmeans", rng=0)
     v = strip_responses(imgs[nh:], layout, 1, camera, assign="kmeans", rng=0)
     t_strips = time.perf_counter() - t0
-    spec = SolverSpec(algorithm="precomputed", b=5, iterations=1, max_initial=50, max_support=55)
-    rec = recover_rows(y, ens, spec, h=h, v=v, layout=layout, executor=f"processes:{workers}", workers=workers, block_rows=4096)
+    flood = imgs[:nh].astype(np.float64).sum(axis=0)
+    spec = SolverSpec(algorithm="precomputed", b=5, iterations=1, max_initial=50, max_support=55,
+                      fallback_cap=patterns // 2)  # as cs-precomputed's defaults, plausibility check on
+    rec = recover_rows(y, ens, spec, h=h, v=v, layout=layout, flood=flood, executor=f"processes:{workers}",
+                       workers=workers, block_rows=4096)
     dt = time.perf_counter() - t0
     mat = rec.matrix.channel(0).tocsr()
     cpu = rec.diagnostics["worker_cpu_s"] + t_strips
     results.append(("this project, precomputed CS (64 multiline + 128, b=5)", dt, cpu, err_rows(mat, sub)))
     print(f"- precomputed CS 64 multiline + {patterns} Bernoulli, b=5, all rows: wall {dt:.1f} s = {dt / 60:.2f} min "
           f"(strip assignment {t_strips:.1f} s in the main process), worker CPU + strips {cpu:.0f} s "
-          f"(/ {workers} cores = {cpu / workers / 60:.2f} min); matrix error on the sample {results[-1][3]:.4f}", flush=True)
-
+          f"(/ {workers} cores = {cpu / workers / 60:.2f} min); {rec.diagnostics['fallback_rows']} rows redone by the "
+          f"plausibility check; matrix error on the sample {results[-1][3]:.4f}", flush=True)
 
 
 def timing_peers(y, ens, m, patterns, workers, sub, results) -> None:
