@@ -10,8 +10,8 @@ measurements are cut into blocks of rows and every block is one task:
   Dask scheduler through ``Client.get_executor()``; ``"auto"`` picks serial for a
   single block and processes otherwise;
 - any object with the ``Executor.submit`` interface can be passed in directly;
-- outside a serial executor every task limits BLAS to one thread (threadpoolctl),
-  so N workers keep N cores busy without oversubscription.
+- every task limits BLAS to one thread (threadpoolctl), so N workers keep N cores
+  busy without oversubscription.
 
 A task carries its block of measurements and, for Bernoulli sensing, only the
 ensemble's seed and size: each worker rebuilds (and caches) the sensing matrix, so
@@ -37,7 +37,7 @@ from typing import Callable
 import numpy as np
 
 from reflectance6d.errors import ConfigError, ShapeError
-from reflectance6d.executors import SerialExecutor, executor_workers, open_executor
+from reflectance6d.executors import executor_workers, open_executor
 from reflectance6d.progress import Progress
 from reflectance6d.transport import SparseTransport
 
@@ -311,7 +311,7 @@ def recover_rows(
     h, v : (n_rows, n_h), (n_rows, n_v) strip responses for "precomputed"
     flood : (n_rows,) floodlit response of every row (the plausibility check)
     executor : an Executor (e.g. a Dask client's ``get_executor()``; BLAS is limited
-        to one thread per task unless it is a serial one), or a spec string:
+        to one thread per task), or a spec string:
         "auto" (see :func:`executor_spec`) or one of :mod:`reflectance6d.executors`
     workers : processes for "auto" (0 = all cores)
     block_rows : rows per task
@@ -347,7 +347,9 @@ def recover_rows(
     else:
         ctx = contextlib.nullcontext(executor)
     with ctx as ex:
-        blas = None if isinstance(ex, SerialExecutor) else 1
+        # one BLAS thread per task, also in-process: the products are small, and a
+        # multi-threaded BLAS measured ~4x slower per row on the shared 2-core machine
+        blas = 1
         return _drive(y, sensing, spec, h, v, layout, flood, ex, blas, starts, block_rows, n_cols, on_block, progress, label)
 
 
