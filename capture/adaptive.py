@@ -314,16 +314,14 @@ class AdaptivePlan(Plan):
             b = np.concatenate([q[1] for q in self._requests])
             v = np.concatenate([q[2] for q in self._requests])
             n_child = K.child_counts(b, gx, ny, nx)
-            keep = self._within_bounds(r, v.max(axis=1), n_child)
-            if not keep.all():
-                stop = ~keep
-                self.capped_pixels += int(np.unique(r[stop]).size)
+            keep, stop, n_capped = K.bound_requests(r, v.max(axis=1), n_child, self.n_rows,
+                                                    int(self.settings.max_candidates), int(self.settings.max_pairs))
+            if stop.size:
+                self.capped_pixels += int(n_capped)
                 if self.hierarchical:
-                    o = np.flatnonzero(stop)
-                    o = o[np.argsort(r[o], kind="stable")]  # a piece: rows ascending
-                    self._stored[level].append(r[o], b[o], v[o])
+                    self._stored[level].append(r[stop], b[stop], v[stop])  # a piece: rows ascending
                 else:
-                    self.culled_entries += int(stop.sum())
+                    self.culled_entries += int(stop.size)
                     self.culled_energy += v[stop].sum(axis=0)
                 parts = [(r[keep], b[keep])]
                 indptr = np.zeros(self.n_rows + 1, np.int64)
@@ -345,6 +343,10 @@ class AdaptivePlan(Plan):
         stay within ``max_candidates``; if all pixels together would still exceed
         ``max_pairs``, the per-pixel bound is lowered (the same for every pixel) until
         they fit. The others stop here.
+
+        The readable reference of :func:`capture.adaptive_kernels.bound_requests`, which
+        the planner runs (same result, one compiled pass instead of a lexsort and a
+        bisection over numpy passes).
         """
         order = np.lexsort((-strength, rows))
         r, c = rows[order], n_child[order]

@@ -37,6 +37,7 @@ __all__ = [
     "sort_segments_rows",
     "group_pieces",
     "typed_list",
+    "bound_requests",
     "row_hashes",
     "gather_segments",
     "clique_extents",
@@ -255,6 +256,126 @@ def typed_list(arrays) -> numba.typed.List:
     for a in arrays:
         out.append(a)
     return out
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _stable_sort_desc(idx, key, s, e, tmp):  # pragma: no cover - compiled
+    """Sort idx[s:e] by key[idx] descending, equal keys in their order (insertion sort of
+    runs of 32, then bottom-up merges through ``tmp``)."""
+    for r0 in range(s, e, 32):
+        r1 = min(r0 + 32, e)
+        for i in range(r0 + 1, r1):
+            v = idx[i]
+            kv = key[v]
+            j = i - 1
+            while j >= r0 and key[idx[j]] < kv:
+                idx[j + 1] = idx[j]
+                j -= 1
+            idx[j + 1] = v
+    width = 32
+    n = e - s
+    while width < n:
+        for a0 in range(s, e, 2 * width):
+            m = min(a0 + width, e)
+            b1 = min(a0 + 2 * width, e)
+            if m >= b1:
+                continue
+            i, j, k = a0, m, 0
+            while i < m and j < b1:
+                if key[idx[j]] > key[idx[i]]:  # strictly stronger from the right run first
+                    tmp[k] = idx[j]
+                    j += 1
+                else:
+                    tmp[k] = idx[i]
+                    i += 1
+                k += 1
+            while i < m:
+                tmp[k] = idx[i]
+                i += 1
+                k += 1
+            while j < b1:
+                tmp[k] = idx[j]
+                j += 1
+                k += 1
+            for t in range(k):
+                idx[a0 + t] = tmp[t]
+        width *= 2
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def bound_requests(rows, strength, n_child, n_rows, cap, max_pairs):  # pragma: no cover - compiled
+    """Which requested blocks may be subdivided within the bounds (see
+    ``AdaptivePlan._within_bounds``): per row, requests strongest first (ties in the
+    given order) are admitted while the row's children stay within ``cap``; if all rows
+    together exceed ``max_pairs`` the cap is lowered to the largest that fits.
+
+    = ``lexsort((-strength, rows))``, per-row cumulative children and a bisection on
+    the cap. Returns (keep (n,) bool, the stopped requests rows ascending (int64), the
+    number of rows with a stopped request).
+    """
+    n = rows.shape[0]
+    indptr = np.zeros(n_rows + 1, np.int64)
+    for i in range(n):
+        indptr[rows[i] + 1] += 1
+    for r in range(n_rows):
+        indptr[r + 1] += indptr[r]
+    pos = indptr[:-1].copy()
+    idx = np.empty(n, np.int64)
+    for i in range(n):
+        idx[pos[rows[i]]] = i
+        pos[rows[i]] += 1
+    # each row by strength descending, ties by position (a stable sort)
+    longest = 0
+    for r in range(n_rows):
+        longest = max(longest, indptr[r + 1] - indptr[r])
+    tmp = np.empty(longest, np.int64)
+    for r in range(n_rows):
+        if indptr[r + 1] - indptr[r] > 1:
+            _stable_sort_desc(idx, strength, indptr[r], indptr[r + 1], tmp)
+    within = np.empty(n, np.int64)  # children so far in the row, inclusive
+    for r in range(n_rows):
+        acc = 0
+        for p in range(indptr[r], indptr[r + 1]):
+            acc += n_child[idx[p]]
+            within[p] = acc
+    total = 0
+    for p in range(n):
+        if within[p] <= cap:
+            total += n_child[idx[p]]
+    if total > max_pairs:
+        lo = 0
+        hi = cap
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            t = 0
+            for p in range(n):
+                if within[p] <= mid:
+                    t += n_child[idx[p]]
+            if t <= max_pairs:
+                lo = mid
+            else:
+                hi = mid - 1
+        cap = lo
+    keep = np.zeros(n, np.bool_)
+    n_stop = 0
+    n_rows_stopped = 0
+    for r in range(n_rows):
+        stopped = False
+        for p in range(indptr[r], indptr[r + 1]):
+            if within[p] <= cap:
+                keep[idx[p]] = True
+            else:
+                n_stop += 1
+                stopped = True
+        if stopped:
+            n_rows_stopped += 1
+    stop = np.empty(n_stop, np.int64)
+    k = 0
+    for p in range(n):
+        if within[p] > cap:
+            stop[k] = idx[p]
+            k += 1
+    return keep, stop, n_rows_stopped
 
 
 # -- cliques -------------------------------------------------------------------------
@@ -516,6 +637,7 @@ def warm_up() -> None:
     sort_segments_rows(indptr, m.copy(), np.zeros((3, 1)))
     group_pieces(typed_list([np.array([0, 1], i32)]), typed_list([np.array([0, 0], i32)]),
                  typed_list([np.zeros((2, 1))]), 2, 1)
+    bound_requests(one, np.zeros(1), np.array([4], i64), 1, 1024, 10)
     row_hashes(indptr, m)
     gather_segments(indptr, m, sel)
     clique_extents(indptr, m, sel, 2)
