@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from reflectance6d.errors import ConfigError, SafetyError
 
-__all__ = ["Workspace", "rotation_angle_between", "pose_from_rotvec"]
+__all__ = ["Workspace", "rotation_angle_between", "pose_from_rotvec", "settings_with_workspace"]
 
 
 def pose_from_rotvec(reading: np.ndarray) -> np.ndarray:
@@ -165,3 +165,23 @@ class Workspace:
             if v > lim:
                 unit = "m/s" if name == "speed" else "m/s²"
                 raise SafetyError(f"{name} {v:.6g} {unit} exceeds the workspace limit {lim:.6g} {unit}")
+
+
+def settings_with_workspace(cls, d: dict, *, where: str, required: tuple[str, ...]):
+    """A driver's settings dataclass ``cls`` from a config mapping holding a nested
+    ``workspace`` mapping: unknown keys and missing ``required`` keys are refused by
+    name, and the workspace becomes a :class:`Workspace`."""
+    from dataclasses import fields
+
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where} must be a mapping")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
+    need = tuple(required) + ("workspace",)
+    if any(k not in d for k in need):
+        raise ConfigError(f"{where} needs {' and '.join(repr(k) for k in need)}")
+    values = dict(d)
+    values["workspace"] = Workspace.from_dict(d["workspace"], where=f"{where}.workspace")
+    return cls(**values)

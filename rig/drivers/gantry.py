@@ -40,7 +40,7 @@ from reflectance6d.errors import (
 )
 
 from ..interfaces import Positioner
-from ..workspace import Workspace
+from ..workspace import Workspace, settings_with_workspace
 
 __all__ = ["GantrySettings", "GantryGcode", "parse_status", "GRBL_ALARMS", "GRBL_ERRORS"]
 
@@ -122,17 +122,8 @@ class GantrySettings:
 
     @classmethod
     def from_dict(cls, d: dict, *, where: str = "positioner") -> "GantrySettings":
-        if not isinstance(d, dict):
-            raise ConfigError(f"{where} must be a mapping")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
-        if "port" not in d or "workspace" not in d:
-            raise ConfigError(f"{where} needs 'port' and 'workspace'")
-        values = dict(d)
-        values["workspace"] = Workspace.from_dict(d["workspace"], where=f"{where}.workspace")
-        return cls(**values)
+        """From a run-config mapping with a nested ``workspace`` mapping."""
+        return settings_with_workspace(cls, d, where=where, required=("port",))
 
 
 class GantryGcode(Positioner):

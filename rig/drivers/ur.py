@@ -54,7 +54,7 @@ from reflectance6d.errors import (
 )
 
 from ..interfaces import Positioner
-from ..workspace import Workspace, pose_from_rotvec, rotation_angle_between
+from ..workspace import Workspace, pose_from_rotvec, rotation_angle_between, settings_with_workspace
 
 __all__ = ["URSettings", "URRobot", "probe_controller", "dashboard_command", "motion_time_s", "UR_PORTS"]
 
@@ -120,19 +120,7 @@ class URSettings:
     @classmethod
     def from_dict(cls, d: dict, *, where: str = "positioner") -> "URSettings":
         """From a run-config mapping with a nested ``workspace`` mapping."""
-        import dataclasses
-
-        if not isinstance(d, dict):
-            raise ConfigError(f"{where} must be a mapping")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
-        if "host" not in d or "workspace" not in d:
-            raise ConfigError(f"{where} needs 'host' and 'workspace'")
-        values = dict(d)
-        values["workspace"] = Workspace.from_dict(d["workspace"], where=f"{where}.workspace")
-        return cls(**values)
+        return settings_with_workspace(cls, d, where=where, required=("host",))
 
 
 def motion_time_s(distance_m: float, speed_m_s: float, acceleration_m_s2: float) -> float:
