@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from reflectance6d.transport import SparseTransport
 
-from ..operators import FactoredOperator, SparseOperator
+from ..operators import FactoredOperator, SparseOperator, SumOperator
 from ..tracer import SurfaceHits, Tracer, ViewRays
 from .interreflection import Patches
 from .projector_rays import trace_projector
@@ -90,11 +90,5 @@ def operators(tracer: Tracer, views: list[ViewRays], cam_hits: list[SurfaceHits]
             terms.append(FactoredOperator(S, B, K))
         if not terms:
             terms = [SparseOperator(SparseTransport.empty((n_cam, n_proj), C))]
-        out.append(terms[0] if len(terms) == 1 else _Sum(terms, (n_cam, n_proj), C))
+        out.append(terms[0] if len(terms) == 1 else SumOperator(terms, (n_cam, n_proj), C))
     return out
-
-
-def _Sum(terms, shape, channels):
-    from ..operators import SumOperator
-
-    return SumOperator(terms, shape, channels)
