@@ -12,17 +12,24 @@ Prints (measured on this machine, nothing typed in):
 3. frames and relighting error (relative RMS of primal relighting over random patterns,
    of the floodlit dual image, captured energy) per method on the `box` scene (noisy
    sensor) and a direct-only synthetic scene;
-4. adaptive planner time per frame at a 1024×768 projector and a 640×480 camera;
-5. peak memory (tracemalloc) of the adaptive planner on a diffusely lit scene where
-   every block conflicts.
+4. adaptive planner time per frame (max and mean) at a 1024×768 projector and a 640×480
+   camera, with the plan's set-up time and peak memory;
+5. peak memory of the adaptive planner on a diffusely lit scene where every block
+   conflicts.
+
+Sections 4 and 5 run each capture in a fresh process. Peak memory is the growth of
+its resident set from just before the plan is made to the end of ``result()`` (Linux
+``VmHWM``, reset then), after the compiled kernels are loaded (their own cost is
+printed apart): it counts the kernels' arrays, which ``tracemalloc`` does not see.
+``--only 4 5`` runs some sections.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +47,43 @@ from reflectance6d.transport import SparseTransport, Transport  # noqa: E402
 from rig.sim.operators import FactoredOperator  # noqa: E402
 from rig.sim.simulated_rig import SimulatedRig  # noqa: E402
 from rig.sim.transport_rig import rig_from_transports  # noqa: E402
+
+
+def _rss() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+class PeakMemory:
+    """Growth of the resident set from ``start()`` to its peak (Linux: freed heap given
+    back with malloc_trim, then VmHWM reset via /proc/self/clear_refs); None where /proc
+    does not allow it."""
+
+    def start(self) -> "PeakMemory":
+        try:  # give freed heap back first (glibc), or work done before would be reused unseen
+            import ctypes
+
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
+        except (OSError, AttributeError):
+            pass
+        try:
+            self.base = _rss()
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+        except OSError:
+            self.base = None
+        return self
+
+    def growth_mib(self) -> float | None:
+        if self.base is None:
+            return None
+        with open("/proc/self/status") as f:
+            hwm = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM"))
+        return (hwm - self.base) / 2**20
+
+
+def _mib(v) -> str:
+    return "n/a" if v is None else f"{v:.0f} MiB"
 
 
 def ideal(proj) -> float:
@@ -100,68 +144,125 @@ def section_errors(box_shape) -> None:
             print(_score_row(name, method, res, truth), flush=True)
 
 
-def section_timing(proj=(768, 1024), cam=(480, 640)) -> None:
-    print(f"\n## 4. adaptive planner time per frame, projector {proj[1]}x{proj[0]}, camera {cam[1]}x{cam[0]}")
-    for label, rig in [("one projector pixel per camera pixel region (blur 0.3)", synthetic_rig(proj, [cam], blur_sigma=0.3, radius=1)),
-                       ("blurred footprint (blur 0.5)", synthetic_rig(proj, [cam], blur_sigma=0.5))]:
-        plan = AdaptivePlan(proj, [cam], 1, AdaptiveSettings(), hierarchical=True)
-        per = []
-        acq = 0.0
-        while True:
-            t0 = time.perf_counter()
-            p = plan.next_pattern()
-            t1 = time.perf_counter()
-            if p is None:
-                break
-            frames = rig.acquire(p)
-            t2 = time.perf_counter()
-            plan.observe(frames)
-            t3 = time.perf_counter()
-            per.append((t1 - t0) + (t3 - t2))
-            acq += t2 - t1
+def _scene_rig(scene: str, proj, cam):
+    from rig.sim.sensor import SensorModel
+
+    if scene == "blur0.3":
+        return synthetic_rig(proj, [cam], blur_sigma=0.3, radius=1)
+    if scene == "blur0.5":
+        return synthetic_rig(proj, [cam], blur_sigma=0.5)
+    if scene == "noisy":
+        return synthetic_rig(proj, [cam], blur_sigma=0.5, interreflection=0.1,
+                             sensor=SensorModel(gain_dn=1000.0, read_noise_dn=1.0), seed=0)
+    if scene == "all-conflict":
+        n_cam, n_proj = cam[0] * cam[1], proj[0] * proj[1]
+        left = SparseTransport.from_dense(np.ones((n_cam, 1)))
+        right = SparseTransport.from_dense(np.full((1, n_proj), 1.0 / n_proj))
+        return SimulatedRig([FactoredOperator(left, right)], [cam], proj, 1)
+    raise ValueError(scene)
+
+
+def _timed_capture(scene: str, proj, cam, settings: dict) -> dict:
+    """Build a scene's rig and run the adaptive planner on it (in a fresh process, see
+    :func:`_fresh`): per-frame planner seconds (next_pattern + observe), set-up,
+    result(), simulated acquisition, peak memory."""
+    rig = _scene_rig(scene, proj, cam)
+    sigma = float(np.max(rig.noise_sigma()[0]))
+    settings = AdaptiveSettings(threshold=3 * sigma if sigma > 0 else None, **settings)
+    rss0, t0 = _rss(), time.perf_counter()
+    try:  # the compiled kernels (numba), once per process; the plan would load them
+        from capture import adaptive_kernels
+        adaptive_kernels.warm_up()
+    except ImportError:  # a planner without them
+        pass
+    load = (time.perf_counter() - t0, (_rss() - rss0) / 2**20)
+    mem = PeakMemory().start()
+    t0 = time.perf_counter()
+    plan = AdaptivePlan(rig.projector_shape, rig.camera_shapes, rig.channels, settings, hierarchical=True)
+    setup = time.perf_counter() - t0
+    per, acq = [], 0.0
+    while True:
         t0 = time.perf_counter()
-        plan.result()
-        res_s = time.perf_counter() - t0
-        per = np.array(per)
-        print(f"- {label}: {plan.frames_observed} frames; planner mean {per.mean():.3f} s/frame, "
-              f"median {np.median(per):.3f}, max {per.max():.3f} s (a level change), result() {res_s:.2f} s; "
-              f"simulated acquisition {acq / len(per):.3f} s/frame; frames per level {plan.frames_per_level}", flush=True)
+        p = plan.next_pattern()
+        t1 = time.perf_counter()
+        if p is None:
+            break
+        frames = rig.acquire(p)
+        t2 = time.perf_counter()
+        plan.observe(frames)
+        t3 = time.perf_counter()
+        per.append((t1 - t0) + (t3 - t2))
+        acq += t2 - t1
+    t0 = time.perf_counter()
+    est = plan.result()[0]
+    res_s = time.perf_counter() - t0
+    return dict(frames=plan.frames_observed, per=np.array(per), setup=setup, result_s=res_s, acq=acq, load=load,
+                mem=mem.growth_mib(), level_s=list(plan.level_compute_s), frames_per_level=list(plan.frames_per_level),
+                energy=float(est.energy()[0]), nnz=int(est.nnz))
+
+
+def _fresh(fn, *args):
+    """fn(*args) in a new interpreter, so that memory freed by earlier work (kept by the
+    allocator) does not hide a capture's peak, and timings start from a cold process."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as ex:
+        return ex.submit(fn, *args).result()
+
+
+def section_timing(proj=(768, 1024), cam=(480, 640), noisy=False) -> None:
+    print(f"\n## 4. adaptive planner time per frame, projector {proj[1]}x{proj[0]}, camera {cam[1]}x{cam[0]}")
+    scenes = [("one projector pixel per camera pixel region (blur 0.3)", "blur0.3"),
+              ("blurred footprint (blur 0.5)", "blur0.5")]
+    if noisy:
+        scenes.append(("blur 0.5 + 10 % inter-reflection, read noise 1 DN, threshold 3 sigma, stored levels subtracted", "noisy"))
+    for label, scene in scenes:
+        r = _fresh(_timed_capture, scene, proj, cam, {})
+        per = r["per"]
+        print(f"- {label}: {r['frames']} frames; planner per frame max {per.max():.3f} s (a level change), "
+              f"mean {per.mean():.3f} s, median {np.median(per):.3f}; level changes "
+              f"{' '.join(f'{v:.2f}' for v in r['level_s'])} s; plan set-up {r['setup']:.2f} s, result() {r['result_s']:.2f} s; "
+              f"compiled kernels loaded in {r['load'][0]:.2f} s (+{r['load'][1]:.0f} MiB, once per process); "
+              f"peak memory {_mib(r['mem'])}; simulated acquisition {r['acq'] / len(per):.3f} s/frame; "
+              f"frames per level {r['frames_per_level']}", flush=True)
 
 
 def section_memory(proj=(256, 256), cam=(120, 160), max_pairs=4_000_000) -> None:
     print(f"\n## 5. every block conflicts (each camera pixel sees the whole projector), projector {proj[1]}x{proj[0]}, camera {cam[1]}x{cam[0]}")
     n_cam, n_proj = cam[0] * cam[1], proj[0] * proj[1]
-    left = SparseTransport.from_dense(np.ones((n_cam, 1)))
-    right = SparseTransport.from_dense(np.full((1, n_proj), 1.0 / n_proj))
-    rig = SimulatedRig([FactoredOperator(left, right)], [cam], proj, 1)
-    tracemalloc.start()
     t0 = time.perf_counter()
-    plan = AdaptivePlan(proj, [cam], 1, AdaptiveSettings(max_pairs=max_pairs), hierarchical=True)
-    while (p := plan.next_pattern()) is not None:
-        plan.observe(rig.acquire(p))
-    est = plan.result()[0]
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    e = est.energy()[0] / (n_cam * 1.0)
-    print(f"- max_pairs {max_pairs:,}: {plan.frames_observed} frames (brute force {n_proj}), frames per level {plan.frames_per_level}, "
-          f"peak traced memory {peak / 2**20:.0f} MiB (dense T would be {n_cam * n_proj * 4 / 2**30:.1f} GiB), "
-          f"energy {e:.6f}, stored entries {est.nnz:,}, {time.perf_counter() - t0:.1f} s", flush=True)
+    r = _fresh(_timed_capture, "all-conflict", proj, cam, {"max_pairs": max_pairs})
+    per = r["per"]
+    print(f"- max_pairs {max_pairs:,}: {r['frames']} frames (brute force {n_proj}), frames per level {r['frames_per_level']}, "
+          f"peak memory {_mib(r['mem'])} (dense T would be {n_cam * n_proj * 4 / 2**30:.1f} GiB), "
+          f"energy {r['energy'] / n_cam:.6f}, stored entries {r['nnz']:,}, planner per frame max {per.max():.2f} s, "
+          f"mean {per.mean():.3f} s, {time.perf_counter() - t0:.1f} s in all (rig built in the process)", flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a couple of minutes)")
+    ap.add_argument("--only", type=int, nargs="+", choices=range(1, 6), metavar="N", help="run only these sections")
     args = ap.parse_args()
-    section_fixed()
+    run = set(args.only or range(1, 6))
+    if 1 in run:
+        section_fixed()
     sizes = [(64, 64), (128, 128), (256, 256), (512, 512), (768, 1024)]
-    section_series(sizes[:3] if args.quick else sizes)
-    section_errors(((32, 32), (32, 40)) if args.quick else ((48, 48), (36, 48)))
-    if args.quick:
-        section_timing((256, 256), (160, 200))
-        section_memory((64, 64), (30, 40), 200_000)
-    else:
-        section_timing()
-        section_memory()
+    if 2 in run:
+        section_series(sizes[:3] if args.quick else sizes)
+    if 3 in run:
+        section_errors(((32, 32), (32, 40)) if args.quick else ((48, 48), (36, 48)))
+    if 4 in run:
+        if args.quick:
+            section_timing((256, 256), (160, 200), noisy=True)
+        else:
+            section_timing(noisy=True)
+    if 5 in run:
+        if args.quick:
+            section_memory((64, 64), (30, 40), 200_000)
+        else:
+            section_memory()
 
 
 if __name__ == "__main__":
