@@ -380,20 +380,21 @@ class AdaptivePlan(Plan):
         out = []
         pix = self.grids[-1]
         n_proj = pix.n_blocks
+        parts = {lv: self._sealed[lv] if lv in self._sealed else _seal_pieces(store, self.n_rows)
+                 for lv, store in enumerate(self._stored[:-1]) if self.hierarchical and (lv in self._sealed or store)}
+        final_store = _Store()
+        for r, c, v in self._final:
+            final_store.append(r, c, v)
+        final = _seal_pieces(final_store, self.n_rows)
         for k, shape in enumerate(self.camera_shapes):
             lo, hi = self._row_offsets[k], self._row_offsets[k + 1]
             n_cam = int(hi - lo)
             levels = []
-            if self.hierarchical:
-                for lv, store in enumerate(self._stored[:-1]):
-                    shape_lv = (n_cam, self.grids[lv].n_blocks)
-                    if lv in self._sealed:
-                        m = _sealed_rows(self._sealed[lv], lo, hi, shape_lv)
-                    else:
-                        m = _collect([store.arrays()] if store else [], lo, hi, shape_lv, self.channels)
-                    if m is not None:
-                        levels.append(TransportLevel(self.grids[lv], m))
-            m = _collect(self._final, lo, hi, (n_cam, n_proj), self.channels)
+            for lv, sealed in parts.items():
+                m = _sealed_rows(sealed, lo, hi, (n_cam, self.grids[lv].n_blocks))
+                if m is not None:
+                    levels.append(TransportLevel(self.grids[lv], m))
+            m = _sealed_rows(final, lo, hi, (n_cam, n_proj)) if final is not None else None
             if m is None:
                 m = SparseTransport.empty((n_cam, n_proj), self.channels)
             levels.append(TransportLevel(pix, m))
@@ -433,7 +434,7 @@ class _Store:
 
 
 def _sealed_rows(sealed, lo, hi, shape) -> SparseTransport | None:
-    """Rows lo..hi of a sealed level (sorted, unique) as :func:`_collect` would give them."""
+    """Rows lo..hi of a sealed level (sorted, unique) as SparseTransport.from_coo would give them."""
     indptr, blocks, values = sealed
     s, e = int(indptr[lo]), int(indptr[hi])
     if s == e:
@@ -450,16 +451,23 @@ def _sealed_rows(sealed, lo, hi, shape) -> SparseTransport | None:
                            data=v.astype(np.float32))
 
 
-def _collect(parts, lo, hi, shape, channels) -> SparseTransport | None:
-    if not parts:
+def _seal_pieces(store: "_Store", n_rows: int):
+    """A store's pieces as one CSR by row (None if empty). (row, column) pairs are unique
+    by construction (a candidate is read once); duplicates would be summed, in order."""
+    if not store:
         return None
-    r = np.concatenate([p[0] for p in parts])
-    sel = (r >= lo) & (r < hi)
-    if not sel.any():
-        return None
-    c = np.concatenate([p[1] for p in parts])[sel]
-    v = np.concatenate([p[2] for p in parts])[sel]
-    return SparseTransport.from_coo(r[sel] - lo, c, v, shape, drop_zeros=True)
+    indptr, cols, values = store.seal(n_rows)
+    if cols.size > 1:
+        row = np.repeat(np.arange(n_rows), np.diff(indptr))
+        dup = (cols[1:] == cols[:-1]) & (row[1:] == row[:-1])
+        if dup.any():  # not reached; keep the from_coo semantics
+            first = np.r_[True, ~dup]
+            start = np.flatnonzero(first)
+            values = np.add.reduceat(values, start, axis=0)
+            cols, row = cols[start], row[start]
+            indptr = np.zeros(n_rows + 1, np.int64)
+            np.cumsum(np.bincount(row, minlength=n_rows), out=indptr[1:])
+    return indptr, cols, values
 
 
 class _AdaptiveMethod(Method):
