@@ -86,17 +86,22 @@ def test_sigkill_at_random_moments(tmp_path):
     server = ForkServer()
     try:
         # how long an uninterrupted run takes sets the range of kill moments
-        ref = tmp_path / "reference.r6d"
-        t0 = time.perf_counter()
-        assert server.ask(f"wait {server.ask(f'run {ref} {N_POSITIONS} {seed}')}") == "0"
-        full_s = time.perf_counter() - t0
+        # (timed on a second run: the first one pays cold caches and compilation)
+        for attempt in range(2):
+            ref = tmp_path / f"reference{attempt}.r6d"
+            t0 = time.perf_counter()
+            assert server.ask(f"wait {server.ask(f'run {ref} {N_POSITIONS} {seed}')}") == "0"
+            full_s = time.perf_counter() - t0
         expected: dict = {}
         _check_field(ref, writer, seed, expected)
 
         path = tmp_path / "crash.r6d"
         kills = mid_write = 0
+        need = max(1, KILLS // 4)
         prev: list[int] = []
-        while kills < KILLS:
+        # KILLS kills at least; more (up to 6 × KILLS) while too few landed inside a
+        # write, since on a loaded machine random moments can all fall between writes
+        while kills < KILLS or (mid_write < need and kills < 6 * KILLS):
             pid = int(server.ask(f"run {path} {N_POSITIONS} {seed}"))
             # a moment within what is left to write (startup, writes, commits, cleanup)
             time.sleep(float(rng.uniform(0.0, 0.8 * full_s * (N_POSITIONS - len(prev)) / N_POSITIONS)))
@@ -123,7 +128,7 @@ def test_sigkill_at_random_moments(tmp_path):
         committed, rep = _check_field(path, writer, seed, expected)
         assert committed == list(range(N_POSITIONS))
         assert rep.ok, rep.summary()
-        assert mid_write >= max(1, KILLS // 4), f"only {mid_write} of {kills} kills landed inside a write"
+        assert mid_write >= need, f"only {mid_write} of {kills} kills landed inside a write"
         print(f"{kills} kills, {mid_write} inside a write; uninterrupted run {full_s:.2f} s")
     finally:
         server.close()
