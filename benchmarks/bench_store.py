@@ -15,11 +15,18 @@ Prints, for the field store (pcodec, float16 values unless noted):
 - write time (durable: fsync before the commit marker) and load time per position;
 - the dual relight ``p'' = Σ_k T_kᵀ c''_k`` over all positions (float64 accumulation)
   in memory (1 and 2 threads) and straight from the store, and the primal;
-- the memory-bandwidth bound of the in-memory dual: bytes the product must touch
-  (indices 4 B + values 6 B per entry, row pointers and light per camera pixel, the
-  float64 output read and written once per position) divided by the measured copy
-  bandwidth (numpy copy of 512 MB, read + written bytes per second), with 1 and 2
-  threads.
+- the memory-bandwidth bound of the in-memory dual, for each of its two products:
+  bytes the product must touch divided by the measured copy bandwidth (numpy copy of
+  512 MB, read + written bytes per second), with 1 and 2 threads. ``rows`` (scatter
+  over camera rows): indices 4 B + values 6 B per entry, row pointer and light
+  (8 + 24 B) per camera pixel, the float64 RGB output read and written once per
+  position (48 B per projector pixel). ``columns`` (gather over the transposed
+  matrices): the same per entry, a block pointer and the output's read and write per
+  projector pixel and position (8 + 48 B), the 4-lane padded light per camera pixel
+  (32 B);
+- next to it, the time of a read-only pass over the entries' index and value bytes
+  (the floor of any product that reads every entry once, at this machine's read
+  bandwidth, which is lower than its copy bandwidth counted in both directions).
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import threading
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -74,6 +82,38 @@ def copy_bandwidth(n_threads: int, nbytes: int = 512 * 2**20, repeats: int = 5) 
             t.join()
         best = min(best, time.perf_counter() - t0)
     return 2 * a.nbytes / best
+
+
+@numba.njit(nogil=True, cache=True)
+def _sum_words(words):  # pragma: no cover - compiled
+    s = np.uint64(0)
+    for i in range(words.shape[0]):
+        s += words[i]
+    return s
+
+
+def read_bandwidth(arrays, n_threads: int, repeats: int = 3) -> float:
+    """Bytes per second of one read-only pass over ``arrays`` (summed as uint64 words,
+    which the compiler vectorises), split over threads: the floor of any product
+    that reads each entry once."""
+    words = [np.ascontiguousarray(a).reshape(-1).view(np.uint8)[: a.nbytes // 8 * 8].view(np.uint64) for a in arrays]
+    parts = [[w for k, w in enumerate(words) if k % n_threads == t] for t in range(n_threads)]
+    _sum_words(words[0][:8])
+
+    def work(ws):
+        for w in ws:
+            _sum_words(w)
+
+    best = np.inf
+    for _ in range(repeats):
+        ts = [threading.Thread(target=work, args=(p,)) for p in parts]
+        t0 = time.perf_counter()
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        best = min(best, time.perf_counter() - t0)
+    return sum(w.nbytes for w in words) / best
 
 
 def timed(fn, repeats: int = 3):
@@ -130,8 +170,12 @@ def main(argv=None) -> int:
         r_times = [timed(lambda k=k: store.read_view(k), repeats=1)[0] for k in range(min(n_pos, 4))]
         print(f"load as Transport (float32 values): median {np.median(r_times):.2f} s per position")
         t_load, mem = timed(lambda: MemorySource.from_store(store), repeats=1)
+        csr_bytes = mem.nbytes
         print(f"load raw for relighting (float16 kept): {t_load / n_pos:.2f} s per position, "
-              f"{mem.nbytes / 1e9:.2f} GB in memory")
+              f"{csr_bytes / 1e9:.2f} GB in memory")
+        t_tr, _ = timed(lambda: mem.build_transposed(), repeats=1)
+        print(f"transposed copies for the gathering dual: {t_tr / n_pos:.2f} s per position, "
+              f"+{(mem.nbytes - csr_bytes) / 1e9:.2f} GB")
         del views, bases
 
         # ---- relight
@@ -140,19 +184,29 @@ def main(argv=None) -> int:
         lights = {k: rng.uniform(0, 1, cam + (3,)) for k in keys}
         n_cam = cam[0] * cam[1]
         n_proj = proj[0] * proj[1]
-        touched = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
+        # bytes each product must move at least once per relight (see the docstring)
+        touched_rows = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
+        touched_cols = sum(nnz) * (4 + 6) + n_pos * n_proj * (8 + 3 * 8 * 2) + n_pos * n_cam * 32
         bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
+        arrays = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
+        rd1, rd2 = read_bandwidth(arrays, 1), read_bandwidth(arrays, 2)
+        entry_bytes = sum(a.nbytes for a in arrays)
         print(f"\n## dual relight of {n_pos} positions (float64 accumulation)")
-        print(f"bytes touched {touched / 1e9:.2f} GB; copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), "
-              f"{bw2 / 1e9:.1f} GB/s (2 threads)")
-        print(f"bandwidth bound: {touched / bw1:.3f} s (1 thread), {touched / bw2:.3f} s (2 threads)")
+        print(f"copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), {bw2 / 1e9:.1f} GB/s (2 threads), read + written bytes")
+        print(f"read-only pass over the entries' {entry_bytes / 1e9:.2f} GB (indices + values, no arithmetic): "
+              f"{entry_bytes / rd1:.3f} s = {rd1 / 1e9:.1f} GB/s (1 thread), {entry_bytes / rd2:.3f} s = "
+              f"{rd2 / 1e9:.1f} GB/s (2 threads)")
         relight.dual(mem, {keys[0]: lights[keys[0]]})  # compile / warm
         ref = None
-        for spec, bw in [("serial", bw1), ("threads:2", bw2)]:
-            t, img = timed(lambda spec=spec: relight.dual(mem, lights, executor=spec))
-            ref = img if ref is None else ref
-            print(f"in memory, {spec:10s}: {t:.3f} s = {t / (touched / bw):.2f}x the bound "
-                  f"({sum(nnz) / t / 1e6:.0f} M entries/s); max |diff| vs serial {np.abs(img - ref).max():.1e}")
+        for product, touched in [("columns", touched_cols), ("rows", touched_rows)]:
+            print(f"{product}: bytes touched {touched / 1e9:.2f} GB; bandwidth bound {touched / bw1:.3f} s (1 thread), "
+                  f"{touched / bw2:.3f} s (2 threads)")
+            for spec, bw in [("serial", bw1), ("threads:2", bw2)]:
+                t, img = timed(lambda spec=spec, product=product: relight.dual(mem, lights, executor=spec, product=product))
+                ref = img if ref is None else ref
+                print(f"  in memory, {product}, {spec:10s}: {t:.3f} s = {t / (touched / bw):.2f}x the bound "
+                      f"({sum(nnz) / t / 1e6:.0f} M entries/s); max rel diff vs first "
+                      f"{np.abs(img - ref).max() / np.abs(ref).max():.1e}")
         for spec in ["threads:2", "processes:2"]:
             relight.dual(store, {keys[0]: lights[keys[0]]}, executor=spec)  # warm workers/caches
             t, img = timed(lambda spec=spec: relight.dual(store, lights, executor=spec), repeats=1)

@@ -41,7 +41,9 @@ import numpy as np
 
 from .errors import ConfigError, ShapeError, StoreError
 from .executors import executor_workers, open_executor, run_tasks
-from .relight_tasks import MemorySource, StoreSource, as_source, dual_task, grid_id, plan_tasks, primal_task
+from .relight_gather import pad4
+from .relight_tasks import (MemorySource, StoreSource, as_source, dual_columns_task, dual_task, grid_id,
+                            plan_column_tasks, plan_tasks, primal_task)
 from .store_layout import ViewKey, parse_key
 from .transport import as_pattern
 
@@ -123,16 +125,45 @@ def dual(
     upsample: str = "bicubic",
     executor=None,
     progress: bool = False,
+    product: str = "auto",
 ) -> np.ndarray:
     """The dual image ``p'' = Σ_k Σ_l f_l(T_klᵀ c''_k)`` → (Hp, Wp, C) float64.
 
     lights : see :func:`normalise_lights`
     upsample : "bicubic" (as in the seed) or "box" (exact block energy)
+    product : how ``Tᵀ c''`` is computed: "rows" (scatter over camera row blocks; the
+        only way from a store), "columns" (gather over projector-block ranges of the
+        transposed matrices; in memory, ≤ 4 channels) or "auto" (columns in memory
+        when the light covers at least half of the entries, else rows). The result
+        is the same to float64 rounding.
     """
     if upsample not in ("bicubic", "box"):
         raise ConfigError(f"upsample={upsample!r} is not 'bicubic' or 'box'")
+    if product not in ("auto", "rows", "columns"):
+        raise ConfigError(f"product={product!r} is not 'auto', 'rows' or 'columns'")
     source = as_source(field)
     y = normalise_lights(source, lights)
+    active = _active_row_blocks(source, y)
+    grids: dict = {}  # grid_id → BlockGrid, filled by the product
+    hp, wp = source.projector_shape
+    out = np.zeros((hp, wp, source.channels))
+    if product == "columns" and (not isinstance(source, MemorySource) or source.channels > 4):
+        raise ConfigError("product='columns' needs an in-memory field (MemorySource) with at most 4 channels")
+    if product == "columns" or (product == "auto" and _use_columns(source, y, active)):
+        totals = _dual_by_columns(source, y, executor, progress, grids)
+    else:
+        totals = _dual_by_rows(source, y, active, executor, progress, grids)
+    for gid, t in totals.items():
+        g = grids[gid]
+        if g.is_pixels:
+            out += t.reshape(out.shape)
+        else:
+            out += g.expand(t / g.block_areas()[:, None], mode=upsample)
+    return out
+
+
+def _active_row_blocks(source, y) -> dict[ViewKey, np.ndarray]:
+    """key → (n_row_blocks,) bool: the camera row blocks where the light is not zero."""
     rb = source.row_block
     active = {}
     for key, yk in y.items():
@@ -141,9 +172,44 @@ def dual(
         nz = np.any(yk != 0, axis=1)
         n_rb = math.ceil(v.camera_shape[0] / rb)
         active[key] = np.array([nz[i * rows : (i + 1) * rows].any() for i in range(n_rb)], bool)
-    grids = {}
-    hp, wp = source.projector_shape
-    out = np.zeros((hp, wp, source.channels))
+    return active
+
+
+def _use_columns(source, y, active) -> bool:
+    """The transposed (gathering) dual for in-memory fields whose light covers at least
+    half of the entries; a light on a few camera rows (a spot, a small matte) is
+    cheaper by rows, which skips the unlit row blocks."""
+    if not isinstance(source, MemorySource) or source.channels > 4:
+        return False
+    lit = total = 0
+    for key in y:
+        for lv in source.view(key).levels:
+            counts = np.diff(lv.block_ptr)
+            total += int(counts.sum())
+            lit += int(counts[active[key]].sum())
+    return total > 0 and 2 * lit >= total
+
+
+def _dual_by_columns(source, y, executor, progress, grids) -> dict[str, np.ndarray]:
+    keys = sorted(y)
+    for key in keys:
+        for lv in source.view(key).levels:
+            grids[grid_id(lv.grid)] = lv.grid
+    lights4 = {key: pad4(y[key]) for key in keys}
+    with open_executor(executor, preload=_PRELOAD) as ex:
+        tasks = plan_column_tasks(source, keys, executor_workers(ex))
+        results = run_tasks(ex, dual_columns_task, [(source, gid, j0, j1, pairs, lights4) for gid, j0, j1, pairs in tasks],
+                            label="relight dual", progress=progress)
+    totals: dict[str, np.ndarray] = {}
+    for gid, j0, part in results:
+        t = totals.get(gid)
+        if t is None:
+            t = totals[gid] = np.zeros((grids[gid].n_blocks, source.channels))
+        t[j0 : j0 + part.shape[0]] += part
+    return totals
+
+
+def _dual_by_rows(source, y, active, executor, progress, grids) -> dict[str, np.ndarray]:
     with open_executor(executor, preload=_PRELOAD) as ex:
         tasks = plan_tasks(source, sorted(y), executor_workers(ex) * _tasks_per_worker(source), active_rows=active)
         args = []
@@ -163,13 +229,7 @@ def dual(
                 totals[gid] += t
             else:
                 totals[gid] = t
-    for gid, t in totals.items():
-        g = grids[gid]
-        if g.is_pixels:
-            out += t.reshape(out.shape)
-        else:
-            out += g.expand(t / g.block_areas()[:, None], mode=upsample)
-    return out
+    return totals
 
 
 def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) -> dict[ViewKey, np.ndarray]:

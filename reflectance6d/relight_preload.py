@@ -5,6 +5,7 @@ kernels (from numba's on-disk cache) are in memory before work arrives. In a
 ``forkserver`` pool this happens once in the server and every forked worker inherits it.
 """
 
-from .relight_kernels import warm_up
+from . import relight_gather, relight_kernels
 
-warm_up()
+relight_kernels.warm_up()
+relight_gather.warm_up()

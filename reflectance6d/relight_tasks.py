@@ -11,6 +11,13 @@ A *source* serves CSR rows of any view and level:
 Work is split into *units* (view, level, block of camera rows) and the units into
 tasks of roughly equal entry counts; a task accumulates its units in float64 and
 returns per-grid block totals (dual) or camera-row values (primal).
+
+In memory the dual can instead run over the *transposed* matrices (projector blocks ×
+camera pixels, :meth:`MemorySource.transposed`, built once per view and level and
+cached): a task then owns a range of projector blocks of one grid, sums every view's
+terms for them in registers (:mod:`reflectance6d.relight_gather`) and returns just
+that range (:func:`plan_column_tasks`, :func:`dual_columns_task`), so workers never
+update the same accumulator and no scattered read-modify-write is done.
 """
 
 from __future__ import annotations
@@ -24,12 +31,13 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ShapeError, StoreError
+from .relight_gather import gather_rows_into, pad4, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
 from .store_layout import ViewKey, parse_key
 from .transport import BlockGrid, Transport
 
 __all__ = ["SourceView", "SourceLevel", "StoreSource", "MemorySource", "as_source", "plan_tasks",
-           "dual_task", "primal_task", "grid_id"]
+           "plan_column_tasks", "dual_task", "dual_columns_task", "primal_task", "grid_id"]
 
 
 def grid_id(grid: BlockGrid) -> str:
@@ -123,6 +131,7 @@ class MemorySource:
         self._camera_shapes = camera_shapes
         self.row_block = int(row_block)
         self._meta = {}
+        self._transposed: dict[tuple[ViewKey, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for key, levels in views.items():
             hc, wc = camera_shapes[key]
             n = hc * wc
@@ -164,9 +173,13 @@ class MemorySource:
         return cls(views, projector_shape=proj, channels=channels, camera_shapes=shapes, row_block=row_block)
 
     @classmethod
-    def from_store(cls, store, keys=None, *, progress: bool = False) -> "MemorySource":
+    def from_store(cls, store, keys=None, *, transposed: bool = False, progress: bool = False) -> "MemorySource":
         """Load views of a field into memory, values kept in the stored dtype (float16
-        stays 2 bytes per value), for fast repeated relighting."""
+        stays 2 bytes per value), for fast repeated relighting.
+
+        transposed : also build the transposed matrices the dual uses now
+            (:meth:`build_transposed`) instead of at the first dual.
+        """
         from .progress import Progress
 
         ks = store.keys() if keys is None else [parse_key(k) for k in keys]
@@ -178,8 +191,11 @@ class MemorySource:
                               for li, lv in enumerate(info.levels)]
                 shapes[key] = info.camera_shape
                 bar.update()
-        return cls(views, projector_shape=store.projector_shape, channels=store.channels,
-                   camera_shapes=shapes, row_block=store.row_block)
+        src = cls(views, projector_shape=store.projector_shape, channels=store.channels,
+                  camera_shapes=shapes, row_block=store.row_block)
+        if transposed:
+            src.build_transposed(progress=progress)
+        return src
 
     def keys(self) -> list[ViewKey]:
         return sorted(self._views)
@@ -197,7 +213,36 @@ class MemorySource:
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
+        """Bytes held: the CSR arrays and any transposed copies built so far."""
+        csr = sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
+        return csr + sum(a.nbytes for arrs in self._transposed.values() for a in arrs)
+
+    def transposed(self, key, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Level ``level`` of view ``key`` as the CSR of its transpose: ``(indptr
+        (n_blocks + 1,) int64, camera pixel numbers (nnz,) uint32, values (nnz, C) as
+        stored)`` — values still to be multiplied by the level's scale. Built on first
+        use (one counting pass, as much memory again as the level) and cached."""
+        key = parse_key(key)
+        k = (key, int(level))
+        t = self._transposed.get(k)
+        if t is None:
+            grid, indptr, indices, values, _scale = self._views[key][level]
+            t = self._transposed[k] = transpose(indptr, indices, values, grid.n_blocks)
+        return t
+
+    def build_transposed(self, keys=None, *, progress: bool = False) -> None:
+        """Build (and cache) the transposed matrices of every level of the given views."""
+        from .progress import Progress
+
+        ks = self.keys() if keys is None else [parse_key(k) for k in keys]
+        with Progress("transpose", len(ks), enabled=progress) as bar:
+            for key in ks:
+                for level in range(len(self._views[key])):
+                    self.transposed(key, level)
+                bar.update()
+
+    def scale(self, key, level: int) -> float:
+        return float(self._views[parse_key(key)][level][4])
 
 
 def as_source(field):
@@ -255,7 +300,65 @@ def plan_tasks(source, keys, n_tasks: int, *, active_rows: Mapping | None = None
     return [t for t in tasks if t]
 
 
+def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[str, int, int, list[tuple]]]:
+    """Split the projector blocks of every grid into ranges of similar work.
+
+    The work of a block range is its entry count summed over the views (and levels)
+    with that grid, from the transposed matrices (built here if needed). Returns
+    ``[(grid_id, j0, j1, [(key, level), ...]), ...]``: each task covers blocks
+    ``[j0, j1)`` of one grid for all the listed (view, level) pairs.
+    """
+    by_grid: dict[str, list[tuple]] = {}
+    grids: dict[str, BlockGrid] = {}
+    for key in keys:
+        for li, lv in enumerate(source.view(key).levels):
+            gid = grid_id(lv.grid)
+            grids[gid] = lv.grid
+            by_grid.setdefault(gid, []).append((key, li))
+    work = {}
+    for gid, pairs in by_grid.items():
+        cum = np.zeros(grids[gid].n_blocks + 1, np.int64)
+        for key, li in pairs:
+            cum += source.transposed(key, li)[0]
+        work[gid] = cum
+    total = sum(int(c[-1]) for c in work.values())
+    if total == 0:
+        return []
+    n_tasks = max(1, int(n_tasks))
+    tasks = []
+    for gid, cum in work.items():
+        if cum[-1] == 0:
+            continue
+        # this grid's share of the tasks, in proportion to its entries (at least one)
+        k = max(1, round(n_tasks * int(cum[-1]) / total))
+        cuts = np.searchsorted(cum, np.linspace(0, cum[-1], k + 1)[1:-1], side="left")
+        edges = np.unique(np.concatenate([[0], cuts, [grids[gid].n_blocks]]))
+        for j0, j1 in zip(edges[:-1].tolist(), edges[1:].tolist()):
+            if cum[j1] > cum[j0]:
+                tasks.append((gid, j0, j1, by_grid[gid]))
+    return tasks
+
+
 # ---------------------------------------------------------------------- tasks
+
+
+def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs: list[tuple], lights4: dict,
+                      order=None) -> tuple[str, int, np.ndarray]:
+    """Blocks ``[j0, j1)`` of one grid: ``Σ_(key, level) scale · T_klᵀ y_k`` there.
+
+    pairs : ``[(key, level), ...]`` with this grid; lights4 : key → (n_camera, 4)
+    float64 light from :func:`~reflectance6d.relight_gather.pad4`
+    returns ``(grid_id, j0, (j1 - j0, C) float64 block totals)``
+    """
+    out = np.zeros((j1 - j0, source.channels))
+    for key, level in pairs:
+        y4 = lights4.get(key)
+        if y4 is None:
+            continue
+        tp, ti, tv = source.transposed(key, level)
+        gather_rows_into(tp, ti, tv, y4, out, rows=(j0, j1), order=order, scale=source.scale(key, level))
+    return gid, j0, out
+
 
 
 def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:

@@ -1,0 +1,275 @@
+"""Gathering sparse products, vectorised over up to 4 colour channels (numba + LLVM IR).
+
+One kernel serves both relight products when the matrix is stored *by output row*:
+
+    out[r, :C] += scale · Σ_{p ∈ row r} values[p, :C] · x4[indices[p], :C]
+
+- primal ``c = T p``: rows = camera pixels of the CSR as stored, x4 = the pattern's
+  block means;
+- dual ``p'' = Tᵀ c''``: rows = projector blocks of the transposed matrix
+  (:func:`transpose`, built once per view and level when a field is held in memory),
+  x4 = the light.
+
+Every product term is read once and summed in registers, so, unlike the scatter of
+:func:`reflectance6d.relight_kernels.rmatvec_into`, no entry does a read-modify-write
+of a scattered float64 accumulator (that scatter, not the bytes, bounded the dual).
+
+The inner loop is written in LLVM IR (:func:`_row_dot4`): one masked vector load of an
+entry's C values (float16 bits, float32 or float64, converted to float64 lanes), one
+aligned 4-lane load of ``x4[j]`` and a multiply-add into two independent float64
+accumulators. ``x4`` is (n, 4) float64, channel ``c`` in lane ``c``, unused lanes 0
+(:func:`pad4`). Results equal the scalar kernels' to float64 rounding (the order of
+the additions differs).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+from .errors import ShapeError
+
+__all__ = ["gather_rows_into", "transpose", "pad4", "warm_up"]
+
+_LANES = 4
+
+
+def _declare(module, name: str, fnty):
+    try:
+        return module.get_global(name)
+    except KeyError:
+        return ir.Function(module, fnty, name)
+
+
+@intrinsic
+def _row_dot4(typingctx, indices, values, x4, p0, p1, nc):  # pragma: no cover - compiled
+    """(float64 × 4) Σ_{p0 ≤ p < p1} values[p, :nc] · x4[indices[p], :nc], lanes ≥ nc = 0.
+
+    indices : 1-D uint32/int32 array; values : C-contiguous (n, nc) uint16 (float16
+    bits), float32 or float64; x4 : C-contiguous (m, 4) float64; p0, p1, nc : intp.
+    """
+    kinds = {types.uint16: ir.HalfType(), types.float32: ir.FloatType(), types.float64: ir.DoubleType()}
+    if values.dtype not in kinds or x4.dtype != types.float64 or indices.dtype not in (types.uint32, types.int32):
+        return None
+    elem = kinds[values.dtype]
+    signed_index = indices.dtype == types.int32
+    ret = types.UniTuple(types.float64, _LANES)
+    sig = ret(indices, values, x4, p0, p1, nc)
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
+        vt = ir.VectorType(elem, _LANES)
+        vd = ir.VectorType(ir.DoubleType(), _LANES)
+        vb = ir.VectorType(ir.IntType(1), _LANES)
+        idx_a = context.make_array(signature.args[0])(context, builder, args[0])
+        val_a = context.make_array(signature.args[1])(context, builder, args[1])
+        x_a = context.make_array(signature.args[2])(context, builder, args[2])
+        p_start, p_stop, n_ch = args[3], args[4], args[5]
+        suffix = {"half": "f16", "float": "f32", "double": "f64"}[str(elem)]
+        mload = _declare(builder.module, f"llvm.masked.load.v4{suffix}.p0",
+                         ir.FunctionType(vt, [vt.as_pointer(), i32, vb, vt]))
+        lanes = ir.Constant(ir.VectorType(i64, _LANES), list(range(_LANES)))
+        splat = builder.insert_element(ir.Constant(ir.VectorType(i64, _LANES), None), n_ch, ir.Constant(i32, 0))
+        splat = builder.shuffle_vector(splat, ir.Constant(ir.VectorType(i64, _LANES), None),
+                                       ir.Constant(ir.VectorType(i32, _LANES), [0] * _LANES))
+        mask = builder.icmp_signed("<", lanes, splat)
+        vals_base = builder.bitcast(val_a.data, elem.as_pointer())
+        x_base = builder.bitcast(x_a.data, ir.DoubleType().as_pointer())
+        zero_v = ir.Constant(vt, None)
+        zero_d = ir.Constant(vd, None)
+        el_align = {"half": 2, "float": 4, "double": 8}[str(elem)]
+
+        def term(p):
+            j = builder.load(builder.gep(idx_a.data, [p]))
+            j = builder.sext(j, i64) if signed_index else builder.zext(j, i64)
+            vp = builder.bitcast(builder.gep(vals_base, [builder.mul(p, n_ch)]), vt.as_pointer())
+            v = builder.call(mload, [vp, ir.Constant(i32, el_align), mask, zero_v])
+            v = v if str(elem) == "double" else builder.fpext(v, vd)
+            xp = builder.bitcast(builder.gep(x_base, [builder.mul(j, ir.Constant(i64, _LANES))]), vd.as_pointer())
+            return builder.fmul(v, builder.load(xp, align=8))
+
+        fn = builder.function
+        entry = builder.block
+        pair_head = fn.append_basic_block("dot4.pair.head")
+        pair_body = fn.append_basic_block("dot4.pair.body")
+        tail = fn.append_basic_block("dot4.tail")
+        tail_body = fn.append_basic_block("dot4.tail.body")
+        done = fn.append_basic_block("dot4.done")
+        builder.branch(pair_head)
+
+        builder.position_at_end(pair_head)
+        p = builder.phi(i64)
+        acc_a = builder.phi(vd)
+        acc_b = builder.phi(vd)
+        p.add_incoming(p_start, entry)
+        acc_a.add_incoming(zero_d, entry)
+        acc_b.add_incoming(zero_d, entry)
+        p_next = builder.add(p, ir.Constant(i64, 1))
+        builder.cbranch(builder.icmp_signed("<", p_next, p_stop), pair_body, tail)
+
+        builder.position_at_end(pair_body)
+        new_a = builder.fadd(acc_a, term(p))
+        new_b = builder.fadd(acc_b, term(p_next))
+        p.add_incoming(builder.add(p, ir.Constant(i64, 2)), pair_body)
+        acc_a.add_incoming(new_a, pair_body)
+        acc_b.add_incoming(new_b, pair_body)
+        builder.branch(pair_head)
+
+        builder.position_at_end(tail)
+        builder.cbranch(builder.icmp_signed("<", p, p_stop), tail_body, done)
+
+        builder.position_at_end(tail_body)
+        last_a = builder.fadd(acc_a, term(p))
+        builder.branch(done)
+
+        builder.position_at_end(done)
+        fin_a = builder.phi(vd)
+        fin_a.add_incoming(acc_a, tail)
+        fin_a.add_incoming(last_a, tail_body)
+        total = builder.fadd(fin_a, acc_b)
+        out = context.get_constant_undef(signature.return_type)
+        for k in range(_LANES):
+            out = builder.insert_value(out, builder.extract_element(total, ir.Constant(i32, k)), k)
+        return out
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _gather_rows(indptr, indices, values, x4, out, r0, order, scale):  # pragma: no cover - compiled
+    nc = out.shape[1]
+    for k in range(order.shape[0]):
+        o = order[k]
+        r = r0 + o
+        s = _row_dot4(indices, values, x4, indptr[r], indptr[r + 1], nc)
+        for c in range(nc):
+            out[o, c] += scale * s[c]
+
+
+def _kernel_values(values: np.ndarray) -> np.ndarray:
+    v = np.ascontiguousarray(values)
+    if v.dtype == np.float16:
+        return v.view(np.uint16)
+    if v.dtype not in (np.float32, np.float64, np.uint16):
+        raise ShapeError(f"values of dtype {v.dtype} are not float16/float32/float64")
+    return v
+
+
+def pad4(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """(n, C ≤ 4) → C-contiguous (n, 4) float64 ``x · scale``, lanes ≥ C zero, 32-byte aligned."""
+    x = np.asarray(x)
+    if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
+        raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
+    n = x.shape[0]
+    raw = np.empty(n * _LANES + _LANES)
+    off = (-(raw.ctypes.data // 8)) % _LANES
+    out = raw[off : off + n * _LANES].reshape(n, _LANES)
+    out[:, x.shape[1]:] = 0.0
+    np.multiply(x, scale, out=out[:, : x.shape[1]])
+    return out
+
+
+def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None, scale: float = 1.0) -> None:
+    """``out[r - r0] += scale · Σ_p values[p] · x4[indices[p]]`` for rows ``[r0, r1)``.
+
+    indptr (n + 1,) int64; indices (nnz,) uint32/int32, each < len(x4); values
+    (nnz, C) float16/float32/float64 with 1 ≤ C ≤ 4; x4 (m, 4) float64 from
+    :func:`pad4`; out (r1 - r0, C) float64, C-contiguous, updated in place.
+    rows : (r0, r1), default all rows.
+    order : (r1 - r0,) int64, the order rows are visited in, as offsets from r0
+        (default ascending; :func:`~reflectance6d.relight_kernels.tile_order` keeps the
+        gathered window of ``x4`` small). The result does not depend on it.
+    """
+    values = _kernel_values(values)
+    n = indptr.shape[0] - 1
+    r0, r1 = (0, n) if rows is None else (int(rows[0]), int(rows[1]))
+    if indptr.dtype != np.int64 or indptr.ndim != 1:
+        raise ShapeError(f"indptr must be 1-D int64, got {indptr.dtype} {indptr.shape}")
+    if not 0 <= r0 <= r1 <= n:
+        raise ShapeError(f"rows {(r0, r1)} outside [0, {n}]")
+    if indices.dtype not in (np.uint32, np.int32) or indices.ndim != 1:
+        raise ShapeError(f"indices must be 1-D uint32/int32, got {indices.dtype} {indices.shape}")
+    c = values.shape[1] if values.ndim == 2 else -1
+    if values.ndim != 2 or values.shape[0] != indices.shape[0] or not 1 <= c <= _LANES:
+        raise ShapeError(f"values {values.shape} do not match {indices.shape[0]} indices with 1..{_LANES} channels")
+    if x4.dtype != np.float64 or x4.ndim != 2 or x4.shape[1] != _LANES or not x4.flags.c_contiguous:
+        raise ShapeError(f"x4 must be C-contiguous float64 (m, {_LANES}) (see pad4), got {x4.dtype} {x4.shape}")
+    if out.dtype != np.float64 or out.shape != (r1 - r0, c) or not out.flags.c_contiguous:
+        raise ShapeError(f"out must be C-contiguous float64 {(r1 - r0, c)}, got {out.dtype} {out.shape}")
+    if r1 > r0:
+        lo, hi = int(indptr[r0]), int(indptr[r1])
+        if hi > lo and int(indices[lo:hi].max()) >= x4.shape[0]:
+            raise ShapeError(f"an index {int(indices[lo:hi].max())} is outside x4's {x4.shape[0]} rows")
+    if order is None:
+        order = _identity(r1 - r0)
+    else:
+        order = np.asarray(order)
+        if order.dtype != np.int64 or order.shape != (r1 - r0,):
+            raise ShapeError(f"order must be int64 ({r1 - r0},), got {order.dtype} {order.shape}")
+        if order.size and (int(order.min()) < 0 or int(order.max()) >= r1 - r0):
+            raise ShapeError(f"order holds offsets outside 0..{r1 - r0 - 1}")
+    _gather_rows(indptr, indices, values, x4, out, r0, order, float(scale))
+
+
+@functools.lru_cache(maxsize=16)
+def _identity(n: int) -> np.ndarray:
+    a = np.arange(n, dtype=np.int64)
+    a.setflags(write=False)
+    return a
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _transpose(indptr, indices, values, n_cols, t_ptr, t_idx, t_val):  # pragma: no cover - compiled
+    n = indptr.shape[0] - 1
+    nc = values.shape[1]
+    for p in range(indices.shape[0]):
+        t_ptr[indices[p] + 1] += 1
+    for j in range(n_cols):
+        t_ptr[j + 1] += t_ptr[j]
+    fill = t_ptr[:-1].copy()
+    for r in range(n):
+        for p in range(indptr[r], indptr[r + 1]):
+            j = indices[p]
+            q = fill[j]
+            fill[j] = q + 1
+            t_idx[q] = r
+            for c in range(nc):
+                t_val[q, c] = values[p, c]
+
+
+def transpose(indptr, indices, values, n_cols: int):
+    """CSR (rows × n_cols) → the CSR of its transpose: ``(indptr (n_cols + 1,) int64,
+    indices (nnz,) uint32 row numbers, ascending within each new row, values (nnz, C)
+    in the same dtype)``. One counting pass; values are copied, not converted."""
+    values = np.ascontiguousarray(values)
+    raw = values.view(np.uint16) if values.dtype == np.float16 else values
+    n = indptr.shape[0] - 1
+    if n >= 2**32:
+        raise ShapeError(f"{n} rows do not fit uint32 indices")
+    if indices.size and int(indices.max()) >= n_cols:
+        raise ShapeError(f"column {int(indices.max())} outside {n_cols} columns")
+    t_ptr = np.zeros(int(n_cols) + 1, np.int64)
+    t_idx = np.empty(indices.shape[0], np.uint32)
+    t_val = np.empty_like(raw)
+    _transpose(np.asarray(indptr, np.int64), indices, raw, int(n_cols), t_ptr, t_idx, t_val)
+    return t_ptr, t_idx, (t_val.view(np.float16) if values.dtype == np.float16 else t_val)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels for the common argument types."""
+    indptr = np.array([0, 1], np.int64)
+    x4 = pad4(np.zeros((1, 3)))
+    for idx_dtype in (np.uint32, np.int32):
+        idx = np.zeros(1, idx_dtype)
+        for vdt in (np.float16, np.float32, np.float64):
+            for c in (1, 3):
+                data = np.zeros((1, c), vdt)
+                gather_rows_into(indptr, idx, data, x4, np.zeros((1, c)))
+                if idx_dtype is np.uint32:
+                    transpose(indptr, idx, data, 1)
