@@ -27,7 +27,11 @@ Every function takes ``executor=`` (an Executor or a spec for
 starts and stops its pool on every call; for many relights pass one open executor
 (``with open_executor("processes") as ex: ...``). Relighting a field repeatedly is
 fastest from memory: ``MemorySource.from_store(store)`` keeps float16 values as stored
-(use a thread executor with it; the kernels release the GIL).
+(use a thread executor with it; the kernels release the GIL). In memory the dual
+gathers over transposed copies of the matrices (built at the first dual, or by
+``from_store(..., transposed=True)``; as much memory again), each worker owning a
+range of projector blocks; from a store, or for a light on few camera rows, it
+scatters over camera row blocks (``dual(..., product=...)``).
 Inputs are validated before any work: wrong shapes, unknown views, NaN or inf raise
 ShapeError / StoreError naming the problem.
 """
