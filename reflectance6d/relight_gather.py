@@ -184,7 +184,8 @@ def pad4(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
     return out
 
 
-def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None, scale: float = 1.0) -> None:
+def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None, scale: float = 1.0,
+                     check_indices: bool = True) -> None:
     """``out[r - r0] += scale · Σ_p values[p] · x4[indices[p]]`` for rows ``[r0, r1)``.
 
     indptr (n + 1,) int64; indices (nnz,) uint32/int32, each < len(x4); values
@@ -194,6 +195,8 @@ def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None,
     order : (r1 - r0,) int64, the order rows are visited in, as offsets from r0
         (default ascending; :func:`~reflectance6d.relight_kernels.tile_order` keeps the
         gathered window of ``x4`` small). The result does not depend on it.
+    check_indices : scan the rows' indices against ``len(x4)`` first (one more pass
+        over them); pass False only for indices known to be in range.
     """
     values = _kernel_values(values)
     n = indptr.shape[0] - 1
@@ -211,7 +214,7 @@ def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None,
         raise ShapeError(f"x4 must be C-contiguous float64 (m, {_LANES}) (see pad4), got {x4.dtype} {x4.shape}")
     if out.dtype != np.float64 or out.shape != (r1 - r0, c) or not out.flags.c_contiguous:
         raise ShapeError(f"out must be C-contiguous float64 {(r1 - r0, c)}, got {out.dtype} {out.shape}")
-    if r1 > r0:
+    if check_indices and r1 > r0:
         lo, hi = int(indptr[r0]), int(indptr[r1])
         if hi > lo and int(indices[lo:hi].max()) >= x4.shape[0]:
             raise ShapeError(f"an index {int(indices[lo:hi].max())} is outside x4's {x4.shape[0]} rows")

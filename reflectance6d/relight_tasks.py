@@ -31,7 +31,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ShapeError, StoreError
-from .relight_gather import gather_rows_into, pad4, transpose
+from .relight_gather import gather_rows_into, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
 from .store_layout import ViewKey, parse_key
 from .transport import BlockGrid, Transport
@@ -342,8 +342,8 @@ def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[
 # ---------------------------------------------------------------------- tasks
 
 
-def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs: list[tuple], lights4: dict,
-                      order=None) -> tuple[str, int, np.ndarray]:
+def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs: list[tuple],
+                      lights4: dict) -> tuple[str, int, np.ndarray]:
     """Blocks ``[j0, j1)`` of one grid: ``Σ_(key, level) scale · T_klᵀ y_k`` there.
 
     pairs : ``[(key, level), ...]`` with this grid; lights4 : key → (n_camera, 4)
@@ -355,8 +355,11 @@ def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs:
         y4 = lights4.get(key)
         if y4 is None:
             continue
+        if y4.shape[0] != source.view(key).n_camera:
+            raise ShapeError(f"light of view {key} has {y4.shape[0]} pixels, the view {source.view(key).n_camera}")
         tp, ti, tv = source.transposed(key, level)
-        gather_rows_into(tp, ti, tv, y4, out, rows=(j0, j1), order=order, scale=source.scale(key, level))
+        # the transpose lists camera pixels < n_camera by construction: no index scan
+        gather_rows_into(tp, ti, tv, y4, out, rows=(j0, j1), scale=source.scale(key, level), check_indices=False)
     return gid, j0, out
 
 
