@@ -58,6 +58,7 @@ import numpy as np
 from reflectance6d.errors import ConfigError, ShapeError
 from reflectance6d.transport import SparseTransport, Transport, TransportLevel, block_hierarchy
 
+from . import adaptive_predict as P
 from .adaptive_grid import child_maps, parent_of_blocks, pixel_of_single_block, single_pixel_blocks
 from .coloring import Cliques, Owners, greedy_color_csr, lattice_color_csr, tie_order, unique_cliques_csr
 from .coloring import kernels as K  # compiled kernels, loaded when the first plan is made
@@ -79,6 +80,10 @@ class AdaptiveSettings:
     coloring : "greedy" (most conflicts first), "lattice" (a periodic colouring of the
         block grid, repaired greedily where a clique is wider than the period) or
         "best" (both; the one with fewer colours = fewer frames)
+    predict_children : a pixel with several above-threshold parents requests only
+        their children next to each other, verified against the parents' readings and
+        re-measured with the seed's full candidate set where that fails
+        (:mod:`capture.adaptive_predict`)
     """
 
     threshold: float | None = None
@@ -87,6 +92,7 @@ class AdaptiveSettings:
     max_candidates: int = 1024
     max_pairs: int = 20_000_000
     coloring: str = "best"
+    predict_children: bool = True
 
     def __post_init__(self) -> None:
         if self.threshold is not None and not (np.isfinite(self.threshold) and self.threshold >= 0):
@@ -117,6 +123,8 @@ class AdaptivePlan(Plan):
             raise ConfigError(f"{self.n_rows} camera pixels x {self.grids[-1].n_blocks} projector pixels: "
                               "indices must fit in int32")
         K.warm_up()  # compiled kernels loaded before the first frame
+        if settings.predict_children:
+            P.warm_up()
         # per level: a _Store of (rows, blocks, values) while the level runs, then one CSR
         # by camera row (_sealed[level] = (indptr, blocks, values)); full resolution apart
         self._stored: list[_Store | None] = [None for _ in self.grids]
@@ -130,24 +138,43 @@ class AdaptivePlan(Plan):
         self.culled_energy = np.zeros(self.channels)
         self.capped_pixels = 0
         self.max_clique = 0
+        self.repair_frames_per_level: list[int] = []
+        self.predicted_pixels = 0  # (pixel, level) pairs that dropped a child
+        self.repaired_pixels = 0  # of those, re-measured with the full candidate set
+        self.repair_short = 0  # inconsistent parents: children's sum short of the parent
+        self.repair_over = 0  # ... over the parent (a reading shared a frame with unrequested light)
+        self._verify = None
+        self._predicting = bool(settings.predict_children)  # off after a level where it did not pay
+        self._unpredictable = np.zeros(self.n_rows, bool)  # pixels once repaired: the seed's rule from then on
         self._done = False
         self._start_level(0, np.arange(self.n_rows + 1, dtype=np.int64), np.zeros(self.n_rows, np.int32))
 
     # -- level set-up ---------------------------------------------------------------
-    def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray, requests=None) -> None:
+    def _start_level(self, level: int, indptr: np.ndarray, blocks: np.ndarray, requests=None, verify=None) -> None:
         """Candidates for ``level``: row ``k`` holds ``blocks[indptr[k]:indptr[k + 1]]``
-        (int32, ascending); ``requests`` : list of (rows, parents) whose children they are."""
+        (int32, ascending); ``requests`` : list of (rows, parents) whose children they are
+        (all of them: no prediction at this level). ``verify`` : the parents' readings
+        (CSR by row: indptr, blocks, values) and the rows that dropped a child, when the
+        candidates are predicted: the level's readings are then kept until its last
+        frame and verified (:meth:`_end_speculation`)."""
         t0 = time.perf_counter()
         self.level = level
         grid = self.grids[level]
+        self._verify = None
         if blocks.size == 0:
             self._done = True
             return
         self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
         if self.hierarchical:
             self._stored[level] = _Store()
-        cliques = unique_cliques_csr(indptr, blocks)
-        colour = self._color(cliques, grid, self._owners(level, indptr, blocks, requests))
+        if verify is None:
+            cliques = unique_cliques_csr(indptr, blocks)
+            colour = self._color(cliques, grid, self._owners(level, indptr, blocks, requests))
+        else:  # the camera pixels' cliques and one per parent (siblings never share a frame)
+            pob = verify[4]
+            sp, sm = P.sibling_cliques(blocks, pob, self.grids[level - 1].n_blocks)
+            cliques = unique_cliques_csr(np.concatenate([indptr, indptr[-1] + sp[1:]]), np.concatenate([blocks, sm]))
+            colour = self._color(cliques, grid)
         active = np.zeros(grid.n_blocks, bool)
         active[blocks] = True
         colour[~active] = -1
@@ -160,7 +187,12 @@ class AdaptivePlan(Plan):
         self.n_colours = n_colours
         self._frame_in_level = 0
         self.frames_per_level.append(n_colours)
+        self.repair_frames_per_level.append(0)
         self._build_prediction(level)
+        if verify is not None:
+            self._verify = verify
+            self._cand = (indptr, blocks)
+            self._spec_vals = np.zeros((self._rows.size, self.channels))
         self.level_compute_s.append(time.perf_counter() - t0)
 
     def _owners(self, level, indptr, blocks, requests):
@@ -240,14 +272,81 @@ class AdaptivePlan(Plan):
         vals = y[rows].astype(np.float64)
         if self._pred is not None and rows.size:
             vals -= self._predicted(i, rows)
-        self._classify(rows, blocks, vals)
+        if self._verify is not None:
+            self._spec_vals[lo:hi] = vals  # classified once verified
+        else:
+            self._classify(rows, blocks, vals)
         self.frames_observed += 1
         self._frame_in_level += 1
         if self._frame_in_level == 1 < self.n_colours and self.level + 1 < len(self.grids):
             tie_order(self.grids[self.level + 1].n_blocks)  # cached for the level change
         if self._frame_in_level == self.n_colours:
-            self._finish_level()
+            if self._verify is not None:
+                self._end_speculation()
+            else:
+                self._finish_level()
         self.last_observe_s = time.perf_counter() - t0
+
+    def _end_speculation(self) -> None:
+        """After a predicted level's frames: verify every predicted pixel's parents,
+        classify the readings of the consistent pixels, and set up the repair frames of
+        the others (the seed's full candidate sets, coloured among themselves) in the
+        same level; their repaired readings are classified as they come."""
+        t0 = time.perf_counter()
+        rptr, rblk, rval, predicted, pob = self._verify
+        self._verify = None
+        vals = self._spec_vals
+        self._spec_vals = None
+        bad, short, over, acc, mag, cnt = P.verify_parents(self._rows, self._blocks, vals, rptr, rblk, rval, pob,
+                                                           predicted, self.threshold, P.FRAME_EPS)
+        self.repair_short += int(short)
+        self.repair_over += int(over)
+        gx, fgx, cy0, ny, cx0, nx = child_maps(self.grids[self.level - 1], self.grids[self.level])
+        # the consistent pixels' unmeasured light (within the tolerance): stored on the
+        # dropped children (hierarchical), or culled with the sub-threshold light (pixel)
+        rr, rb, rv = P.residual_entries(bad, predicted, rptr, rblk, rval, acc, mag, cnt, *self._cand,
+                                        gx, fgx, cy0, ny, cx0, nx, P.FRAME_EPS)
+        self._cand = None
+        if self.hierarchical:
+            self._stored[self.level].append(rr, rb, rv)
+        elif rr.size:
+            self.culled_entries += int(rr.size)
+            self.culled_energy += rv.sum(axis=0)
+        for i in range(self.n_colours):  # per frame: rows ascending in every piece
+            lo, hi = self._bounds[i], self._bounds[i + 1]
+            rows = self._rows[lo:hi]
+            ok = ~bad[rows]
+            self._classify(rows[ok], self._blocks[lo:hi][ok], vals[lo:hi][ok])
+        n_bad = int(bad.sum())
+        if n_bad == 0:
+            self._finish_level()
+            return
+        self.repaired_pixels += n_bad
+        self._unpredictable |= bad
+        r, b = P.repair_requests(rptr, rblk, bad)
+        indptr = np.zeros(self.n_rows + 1, np.int64)
+        K.count_children(r, b, gx, ny, nx, indptr)
+        np.cumsum(indptr, out=indptr)
+        child = np.empty(int(indptr[-1]), np.int32)
+        K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, indptr[:-1].copy(), child)
+        K.sort_segments(indptr, child)
+        grid = self.grids[self.level]
+        colour = self._color(unique_cliques_csr(indptr, child), grid)
+        active = np.zeros(grid.n_blocks, bool)
+        active[child] = True
+        colour[~active] = -1
+        n_colours = int(colour.max()) + 1
+        self._rows, self._blocks, self._bounds = K.bucket_by_colour(indptr, child, colour, n_colours)
+        self._colour = colour.astype(np.int32)
+        self.n_colours = n_colours
+        self._frame_in_level = 0
+        self.frames_per_level[-1] += n_colours
+        self.repair_frames_per_level[-1] = n_colours
+        if self.frames_per_level[-1] > self._seed_bound:
+            # the footprints are as wide as the blocks (they only grow relative to the
+            # finer blocks) or the light is spread: the seed's rule from the next level on
+            self._predicting = False
+        self.level_compute_s[-1] += time.perf_counter() - t0
 
     def _predicted(self, colour: int, rows: np.ndarray) -> np.ndarray:
         """(len(rows), C) light of the coarser stored entries under this frame's pattern.
@@ -326,6 +425,12 @@ class AdaptivePlan(Plan):
                 parts = [(r[keep], b[keep])]
                 indptr = np.zeros(self.n_rows + 1, np.int64)
                 K.count_children(parts[0][0], parts[0][1], gx, ny, nx, indptr)
+                if self._predicting:  # one piece, rows ascending
+                    o = np.flatnonzero(keep)[np.argsort(r[keep], kind="stable")]
+                    self._requests = [(r[o], b[o], v[o])]
+        if self._predicting:
+            self._predict_level(level, indptr, parts)
+            return
         self._requests = []
         # the children of every kept request, grouped by row, ascending in each
         np.cumsum(indptr, out=indptr)
@@ -335,6 +440,37 @@ class AdaptivePlan(Plan):
             K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
         K.sort_segments(indptr, child)
         self._start_level(level + 1, indptr, child, parts)
+
+    def _predict_level(self, level: int, indptr: np.ndarray, parts) -> None:
+        """The next level's candidates under prediction (see :mod:`capture.adaptive_predict`):
+        all children of the kept requests (``indptr``: their counts per row), of which a
+        pixel with several parents keeps those next to another parent's children."""
+        coarse, fine = self.grids[level], self.grids[level + 1]
+        gx, fgx, cy0, ny, cx0, nx = child_maps(coarse, fine)
+        np.cumsum(indptr, out=indptr)
+        child = np.empty(int(indptr[-1]), np.int32)
+        pos = indptr[:-1].copy()
+        for r, b in parts:
+            K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
+        K.sort_segments(indptr, child)
+        self._seed_bound = int(np.diff(indptr).max())  # the seed's frames at this level are at least this
+        pob = parent_of_blocks(coarse, fine)
+        keep, predicted = P.predict_children(indptr, child, pob, coarse.n_blocks, *fine.grid_shape,
+                                             self._unpredictable)
+        if not predicted.any():  # every pixel keeps all its children: the seed's level
+            self._requests = []
+            self._start_level(level + 1, indptr, child, parts)
+            return
+        self.predicted_pixels += int(predicted.sum())
+        # the parents' readings by row, ascending block: what the children are checked against
+        store = _Store()
+        for r, b, v in self._requests:
+            store.append(r, b, v)
+        self._requests = []
+        rptr, rblk, rval = store.seal(self.n_rows)
+        ip, ch = P.compact_pairs(indptr, child, keep)
+        del indptr, child, keep
+        self._start_level(level + 1, ip, ch, verify=(rptr, rblk, rval, predicted, pob))
 
     def _within_bounds(self, rows, strength, n_child) -> np.ndarray:
         """(n,) bool: which requested blocks may be subdivided within the bounds.
@@ -405,6 +541,9 @@ class AdaptivePlan(Plan):
                 "threshold": self.threshold,
                 "culled_entries": self.culled_entries,
                 "capped_pixels": self.capped_pixels,
+                "repair_frames_per_level": list(self.repair_frames_per_level),
+                "predicted_pixels": self.predicted_pixels,
+                "repaired_pixels": self.repaired_pixels,
             }
             out.append(Transport(shape, self.projector_shape, tuple(levels), meta))
         return out

@@ -109,10 +109,13 @@ def test_fig7_on_the_box_scene():
                        overrides={"sensor": {"gain_dn": 1000, "read_noise_dn": 1.0}})
     rig = build_rig(scene)
     truth = rig.ground_truth()[0]
-    pix = capture(rig, "adaptive-pixel").transports[0]
-    hier = capture(rig, "adaptive-hierarchical").transports[0]
+    # the seed's candidate rule (Fig. 7 compares the seed's two assemblies); with
+    # predict_children the same scene keeps as much energy, see the test after this one
+    seed_rule = {"predict_children": False}
+    pix = capture(rig, "adaptive-pixel", seed_rule).transports[0]
+    hier = capture(rig, "adaptive-hierarchical", seed_rule).transports[0]
     e_hier, e_pix = energy_ratio(hier, truth), energy_ratio(pix, truth)
-    assert np.all(e_hier >= 0.99)  # measured 0.998 / 0.994 / 0.995
+    assert np.all(e_hier >= 0.99)  # measured 0.991 / 0.994 / 0.992
     assert np.all(e_pix < 0.95)  # measured 0.78 / 0.80 / 0.87: the inter-reflection is culled
     assert dual_error(hier, truth) < 0.5 * dual_error(pix, truth)
 
@@ -164,9 +167,15 @@ def test_all_conflict_scene_degrades_to_brute_force_within_memory_bounds():
     proj, cam = (16, 16), (8, 8)
     rig = _all_conflict_rig(proj, cam)
     truth = rig.ground_truth()[0]
-    res = capture(rig, "adaptive-hierarchical")
+    res = capture(rig, "adaptive-hierarchical", {"predict_children": False})
     # unbounded: every level is a brute-force scan of its blocks
     assert res.frames == 1 + 4 + 16 + 64 + 256
+    assert _max_abs_error(res.transports[0], truth) < 1e-9
+    # predicted: level 2's 4 corner children fail for every pixel, are repaired (16
+    # frames), and the planner keeps the seed's rule from then on: 4 frames more
+    res = capture(rig, "adaptive-hierarchical", {"predict_children": True})
+    assert res.frames == 1 + 4 + (4 + 16) + 64 + 256
+    assert res.transports[0].meta["repair_frames_per_level"] == [0, 0, 16, 0, 0]
     assert _max_abs_error(res.transports[0], truth) < 1e-9
     bounded = AdaptiveSettings(max_pairs=64 * 16, max_candidates=64)
     plan = AdaptivePlan(proj, [cam], 1, bounded, hierarchical=True)
@@ -193,11 +202,15 @@ def test_one_pixel_lit_by_many_blocks_stops_at_its_bound():
     dense = SparseTransport.from_dense(row)
     rig = rig_from_transports([Transport.flat(d + dense.astype(np.float64), cam, proj)])
     truth = rig.ground_truth()[0]
-    res = capture(rig, "adaptive-hierarchical", {"max_candidates": 64})
+    seed = capture(rig, "adaptive-hierarchical", {"max_candidates": 64, "predict_children": False})
+    assert seed.frames <= 1 + 4 + 16 + 64 + 64 + 64  # bounded by the pixel's 64 candidates
+    res = capture(rig, "adaptive-hierarchical", {"max_candidates": 64, "predict_children": True})
     est = res.transports[0]
     assert abs(energy_ratio(est, truth)[0] - 1) < 1e-6
     assert res.transports[0].meta["capped_pixels"] >= 1
-    assert res.frames <= 1 + 4 + 16 + 64 + 64 + 64  # bounded by the pixel's 64 candidates
+    # + level 2's speculative frames: the diffuser pixel's prediction fails there, its
+    # repair costs more than the level saved, and the seed's rule runs from then on
+    assert res.frames <= 4 + 1 + 4 + 16 + 64 + 64 + 64
     others = np.setdiff1d(np.arange(cam[0] * cam[1]), [5])
     a = est.to_full(dtype=np.float64).select_rows(others).to_dense()
     b = truth.to_full(dtype=np.float64).select_rows(others).to_dense()
