@@ -32,6 +32,20 @@ Additions to the seed, each a setting:
   level are lit again as parts of other pixels' candidates; their contribution to ``k``
   is predicted from the stored value (uniform over the block) and subtracted before
   the value is read, so sub-threshold energy is not counted twice.
+- ``predict_children`` (both methods, on by default): the seed's rule gives a pixel all
+  children of each of its above-threshold blocks, so a pixel on a block corner has 16
+  mutually conflicting children and every level needs ≥ 16 frames. With prediction a
+  pixel with several such blocks requests only their children next to each other (the
+  2×2 of children around the corner, the columns along an edge), siblings never share
+  a frame, and after the level's frames each predicted pixel's requested children are
+  checked against its parents' readings; a pixel that fails is re-measured in repair
+  frames of the same level with the seed's full set (its speculative readings are
+  dropped, for every parent), and keeps the seed's rule at the finer levels; a pixel
+  that passes keeps its readings, and (hierarchical) the residual within the tolerance
+  is stored on its unrequested children. Prediction stops after a level whose frames
+  (speculative + repair) exceed the seed's lower bound for it (the largest full
+  candidate set): footprints as wide as the blocks, or spread light.
+  See :mod:`capture.adaptive_predict`.
 - ``max_candidates`` / ``max_pairs``: bounds on the candidate sets (per camera pixel, and
   over all pixels of all cameras). A pixel that would exceed them stops subdividing:
   its blocks are stored at the current level (hierarchical) or culled (pixel). A

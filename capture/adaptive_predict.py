@@ -274,15 +274,18 @@ def warm_up() -> None:
     if _warm:
         return
     i32, i64 = np.int32, np.int64
+    # one row; a 1x2 parent grid whose children form a 2x4 grid; the row holds two
+    # children, one of each parent (the arrays consistent: the kernels do not bound-check)
     indptr = np.array([0, 2], i64)
-    child = np.array([0, 1], i32)
-    pob = np.array([0, 1], i32)
-    keep, pred = predict_children(indptr, child, pob, 2, 1, 2, np.zeros(1, np.bool_))
+    child = np.array([1, 2], i32)
+    pob = np.array([0, 0, 1, 1, 0, 0, 1, 1], i32)
+    keep, pred = predict_children(indptr, child, pob, 2, 2, 4, np.zeros(1, np.bool_))
     compact_pairs(indptr, child, keep)
-    bad, _, _, acc, mag, cnt = verify_parents(child, child, np.zeros((2, 1)), indptr, child, np.zeros((2, 1)), pob,
+    rows = np.zeros(2, i32)
+    parents = np.array([0, 1], i32)
+    bad, _, _, acc, mag, cnt = verify_parents(rows, child, np.zeros((2, 1)), indptr, parents, np.zeros((2, 1)), pob,
                                               pred, 0.0, FRAME_EPS)
-    two = np.array([2], i64)
-    edges = np.array([0], i64)
-    residual_entries(bad, pred, indptr, child, np.zeros((2, 1)), acc, mag, cnt, indptr, child, 2, 2, edges, two,
-                     edges, two, FRAME_EPS)
+    residual_entries(bad, pred, indptr, parents, np.zeros((2, 1)), acc, mag, cnt, indptr, child, 2, 4,
+                     np.array([0], i64), np.array([2], i64), np.array([0, 2], i64), np.array([2, 2], i64), FRAME_EPS)
+    repair_requests(indptr, parents, bad)
     _warm = True
