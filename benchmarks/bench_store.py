@@ -97,7 +97,7 @@ def read_bandwidth(arrays, n_threads: int, repeats: int = 3) -> float:
     which the compiler vectorises), split over threads: the floor of any product
     that reads each entry once."""
     words = [np.ascontiguousarray(a).reshape(-1).view(np.uint8)[: a.nbytes // 8 * 8].view(np.uint64) for a in arrays]
-    parts = [[w for k, w in enumerate(words) if k % n_threads == t] for t in range(n_threads)]
+    parts = [[np.array_split(w, n_threads)[t] for w in words] for t in range(n_threads)]
     _sum_words(words[0][:8])
 
     def work(ws):

@@ -28,10 +28,11 @@ starts and stops its pool on every call; for many relights pass one open executo
 (``with open_executor("processes") as ex: ...``). Relighting a field repeatedly is
 fastest from memory: ``MemorySource.from_store(store)`` keeps float16 values as stored
 (use a thread executor with it; the kernels release the GIL). In memory the dual
-gathers over transposed copies of the matrices (built at the first dual, or by
-``from_store(..., transposed=True)``; as much memory again), each worker owning a
-range of projector blocks; from a store, or for a light on few camera rows, it
-scatters over camera row blocks (``dual(..., product=...)``).
+can gather over transposed copies of the matrices (``from_store(...,
+transposed=True)`` or :meth:`MemorySource.build_transposed`; as much memory again),
+each worker owning a range of projector blocks; from a store, without the copies, or
+for a light on few camera rows, it scatters over camera row blocks
+(``dual(..., product=...)``).
 Inputs are validated before any work: wrong shapes, unknown views, NaN or inf raise
 ShapeError / StoreError naming the problem.
 """
@@ -137,9 +138,11 @@ def dual(
     upsample : "bicubic" (as in the seed) or "box" (exact block energy)
     product : how ``Tᵀ c''`` is computed: "rows" (scatter over camera row blocks; the
         only way from a store), "columns" (gather over projector-block ranges of the
-        transposed matrices; in memory, ≤ 4 channels) or "auto" (columns in memory
-        when the light covers at least half of the entries, else rows). The result
-        is the same to float64 rounding.
+        transposed matrices; in memory, ≤ 4 channels; builds the transposed copies
+        if needed, as much memory again) or "auto" (columns when the field is in
+        memory with its transposed copies built — ``MemorySource.from_store(...,
+        transposed=True)`` — and the light covers at least half of the entries,
+        else rows). The result is the same to float64 rounding.
     """
     if upsample not in ("bicubic", "box"):
         raise ConfigError(f"upsample={upsample!r} is not 'bicubic' or 'box'")
@@ -173,17 +176,19 @@ def _active_row_blocks(source, y) -> dict[ViewKey, np.ndarray]:
     for key, yk in y.items():
         v = source.view(key)
         rows = v.camera_shape[1] * rb
-        nz = np.any(yk != 0, axis=1)
         n_rb = math.ceil(v.camera_shape[0] / rb)
-        active[key] = np.array([nz[i * rows : (i + 1) * rows].any() for i in range(n_rb)], bool)
+        active[key] = np.array([np.count_nonzero(yk[i * rows : (i + 1) * rows]) > 0 for i in range(n_rb)], bool)
     return active
 
 
 def _use_columns(source, y, active) -> bool:
-    """The transposed (gathering) dual for in-memory fields whose light covers at least
-    half of the entries; a light on a few camera rows (a spot, a small matte) is
-    cheaper by rows, which skips the unlit row blocks."""
+    """The transposed (gathering) dual for in-memory fields whose transposed copies are
+    built (never doubling memory unasked) and whose light covers at least half of the
+    entries; a light on a few camera rows (a spot, a small matte) is cheaper by rows,
+    which skips the unlit row blocks."""
     if not isinstance(source, MemorySource) or source.channels > 4:
+        return False
+    if not all(source.has_transposed(key, li) for key in y for li in range(len(source.view(key).levels))):
         return False
     lit = total = 0
     for key in y:

@@ -230,6 +230,9 @@ class MemorySource:
             t = self._transposed[k] = transpose(indptr, indices, values, grid.n_blocks)
         return t
 
+    def has_transposed(self, key, level: int) -> bool:
+        return (parse_key(key), int(level)) in self._transposed
+
     def build_transposed(self, keys=None, *, progress: bool = False) -> None:
         """Build (and cache) the transposed matrices of every level of the given views."""
         from .progress import Progress

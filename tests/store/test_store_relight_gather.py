@@ -91,6 +91,9 @@ def test_dual_by_columns_and_by_rows_agree_with_transport_dual(views):
     mem = _memory(views)
     csr_bytes = mem.nbytes
     keys = mem.keys()
+    y0 = relight.normalise_lights(mem, {k: 1.0 for k in keys})
+    assert not relight._use_columns(mem, y0, relight._active_row_blocks(mem, y0))  # no copies yet: rows
+    mem.build_transposed()
     rng = np.random.default_rng(5)
     dense = {k: rng.uniform(0, 1, views[i].camera_shape + (3,)) for i, k in enumerate(keys)}
     spot = {keys[0]: relight.spot_pattern(views[0].camera_shape, (3, 1), 1.0)}
