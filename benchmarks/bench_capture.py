@@ -7,8 +7,10 @@ Prints (measured on this machine, nothing typed in):
 1. the fixed block scan's frame count (scan + label + offset-grid frames) at 256×256
    and 1024×768;
 2. adaptive frame counts on direct-only scenes from 64×64 to 1024×768 (the seed's Fig. 9)
-   next to 1.5·(4·log4(pq) + 1): a scene where every camera pixel sees one projector
-   pixel, and one with a blurred footprint (several projector pixels per camera pixel);
+   next to 1.5·(4·log4(pq) + 1), with the seed's candidate rule and with
+   ``predict_children``, repair frames per level: one projector pixel per camera pixel,
+   a sharp-focus scene (footprints of at most 2×2 projector pixels, camera pixels
+   smaller than the projector's) and two blurred footprints;
 3. frames and relighting error (relative RMS of primal relighting over random patterns,
    of the floodlit dual image, captured energy) per method on the `box` scene (noisy
    sensor) and a direct-only synthetic scene;
@@ -105,14 +107,56 @@ def section_fixed() -> None:
         print(f"| {proj[1]}x{proj[0]} | {c['scan']} | {c['label_bits']} | {c['grids']} | {c['labels']} | {c['total']} |")
 
 
+def _series_scenes(proj):
+    """The direct-only scenes of section 2: (label, rig)."""
+    five8 = (max(2, proj[0] * 5 // 8), max(2, proj[1] * 5 // 8))
+    five4 = (proj[0] * 5 // 4, proj[1] * 5 // 4)
+    return [
+        ("one-to-one", lambda: one_to_one_rig(proj)),
+        ("sharp: blur 0.25, camera 5/4", lambda: synthetic_rig(proj, [five4], blur_sigma=0.25, radius=1)),
+        ("blur 0.3, camera 5/8", lambda: synthetic_rig(proj, [five8], blur_sigma=0.3, radius=1)),
+        ("blur 0.5, camera 5/8", lambda: synthetic_rig(proj, [five8], blur_sigma=0.5)),
+    ]
+
+
+def _series_run(rig, predict: bool) -> AdaptivePlan:
+    plan = AdaptivePlan(rig.projector_shape, rig.camera_shapes, rig.channels,
+                        AdaptiveSettings(predict_children=predict), hierarchical=True)
+    while (p := plan.next_pattern()) is not None:
+        plan.observe(rig.acquire(p))
+    return plan
+
+
 def section_series(sizes) -> None:
     print("\n## 2. adaptive frames on direct-only scenes (hierarchical; pixel-level is identical without inter-reflection)")
-    print("| projector | 4·log4(pq)+1 | 1.5× bound | one projector pixel per camera pixel | blurred footprint (sigma 0.5 px, camera 5/8 of projector) |")
+    print("Frames with the seed's rule / with predict_children. Scenes: one projector pixel per camera pixel; "
+          "sharp focus (Gaussian footprint sigma 0.25 px: at most 2x2 projector pixels; camera 5/4 of the projector, "
+          "so camera pixels are smaller); blurred footprints (sigma 0.3 px: up to 3x3 pixels with weak sides; "
+          "sigma 0.5 px: 3x3 to 5x5), camera 5/8 of the projector. Noise-free; max |T - T_true| / max T_true of "
+          "the predicted capture in brackets.")
+    labels = [lab for lab, _ in _series_scenes((64, 64))]
+    print("| projector | 4·log4(pq)+1 | 1.5× bound | " + " | ".join(labels) + " |")
+    details = []
     for proj in sizes:
-        a = capture(one_to_one_rig(proj), "adaptive-hierarchical").frames
-        cam = (max(2, proj[0] * 5 // 8), max(2, proj[1] * 5 // 8))
-        b = capture(synthetic_rig(proj, [cam], blur_sigma=0.5), "adaptive-hierarchical").frames
-        print(f"| {proj[1]}x{proj[0]} | {ideal(proj):.1f} | {1.5 * ideal(proj):.1f} | {a} | {b} |", flush=True)
+        cells = []
+        for lab, make in _series_scenes(proj):
+            rig = make()
+            seed = _series_run(rig, False)
+            pred = _series_run(rig, True)
+            truth = rig.ground_truth()[0].to_full(dtype=np.float64).channel(0)
+            est = pred.result()[0].to_full(dtype=np.float64).channel(0)
+            err = float(abs(est - truth).max()) / float(truth.max())
+            ok = "≤" if pred.frames_observed <= 1.5 * ideal(proj) else ">"
+            cells.append(f"{seed.frames_observed} / **{pred.frames_observed}** ({ok} bound; {err:.0e})")
+            details.append(f"- {proj[1]}x{proj[0]} {lab}: seed frames per level {seed.frames_per_level}; predicted "
+                           f"{pred.frames_per_level}, of which repair {pred.repair_frames_per_level}; "
+                           f"pixels predicted {pred.predicted_pixels}, repaired {pred.repaired_pixels} "
+                           f"(parents short {pred.repair_short}, over {pred.repair_over}), summed over levels; "
+                           f"camera pixels {rig.camera_shapes[0][0] * rig.camera_shapes[0][1]}")
+        print(f"| {proj[1]}x{proj[0]} | {ideal(proj):.1f} | {1.5 * ideal(proj):.1f} | " + " | ".join(cells) + " |",
+              flush=True)
+    print("\nPer level (level 1 = floodlit):")
+    print("\n".join(details))
 
 
 def _score_row(scene, method, res, truth) -> str:
