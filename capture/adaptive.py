@@ -344,6 +344,7 @@ class AdaptivePlan(Plan):
         child = np.empty(int(indptr[-1]), np.int32)
         K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, indptr[:-1].copy(), child)
         K.sort_segments(indptr, child)
+        self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
         grid = self.grids[self.level]
         colour = self._color(unique_cliques_csr(indptr, child), grid)
         active = np.zeros(grid.n_blocks, bool)
