@@ -626,6 +626,7 @@ def _seal_pieces(store: "_Store", n_rows: int):
 
 class _AdaptiveMethod(Method):
     Settings = AdaptiveSettings
+    journal_legacy_settings = {"predict_children": False}  # journals from before it replay with the seed's rule
     hierarchical: bool
 
     def plan(self, projector_shape, camera_shapes, *, channels=1, settings=None):

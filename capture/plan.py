@@ -66,6 +66,9 @@ class Method(abc.ABC):
 
     name: ClassVar[str]
     Settings: ClassVar[type]
+    #: settings added after journals were first written, with the value that reproduces
+    #: the behaviour before them: a journal whose start record lacks one replays with it
+    journal_legacy_settings: ClassVar[dict[str, Any]] = {}
 
     @abc.abstractmethod
     def plan(self, projector_shape, camera_shapes, *, channels: int = 1, settings=None) -> Plan: ...

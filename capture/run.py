@@ -102,7 +102,11 @@ class RunReport:
 
 
 def _settings_from_journal(method: Method, values: dict):
+    """The settings a journal was recorded with: its start record's values; a setting
+    added since takes its legacy value (:attr:`Method.journal_legacy_settings`), not
+    today's default, so an old journal replays into the plan it was captured with."""
     known = {f.name: f for f in dataclasses.fields(method.Settings)}
+    values = {**method.journal_legacy_settings, **values}
     fixed = {}
     for k, v in values.items():
         default = known[k].default if k in known else None

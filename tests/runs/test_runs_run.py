@@ -205,3 +205,23 @@ def test_gantry_positioner_fault_stops_the_run_and_resume_completes_it(tmp_path)
         _assert_matches_truth(store, k, build_rig(scene, position=k, ideal=True).ground_truth())
         cal = store.calibration(k)
         np.testing.assert_allclose(cal["positioner"]["reading"], scene.moving.stations[k])
+
+
+def test_journal_from_before_a_new_setting_replays_with_its_legacy_value():
+    """A start record written before ``predict_children`` existed replays with the seed's
+    rule (the plan it was captured with), not with today's default."""
+    import dataclasses
+
+    from capture.adaptive import AdaptiveSettings
+    from capture.plan import get_method
+    from capture.run import _settings_from_journal
+
+    method = get_method("adaptive-hierarchical")
+    old = dataclasses.asdict(AdaptiveSettings(threshold=0.01))
+    del old["predict_children"]
+    assert AdaptiveSettings().predict_children is True
+    assert _settings_from_journal(method, old).predict_children is False
+    assert _settings_from_journal(method, {**old, "predict_children": True}).predict_children is True
+    assert _settings_from_journal(method, old).threshold == 0.01
+    with pytest.raises(ConfigError, match="unknown setting"):
+        _settings_from_journal(method, {**old, "predict_childern": True})
