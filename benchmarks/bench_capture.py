@@ -10,7 +10,8 @@ Prints (measured on this machine, nothing typed in):
    next to 1.5·(4·log4(pq) + 1), with the seed's candidate rule and with
    ``predict_children``, repair frames per level: one projector pixel per camera pixel,
    a sharp-focus scene (footprints of at most 2×2 projector pixels, camera pixels
-   smaller than the projector's) and two blurred footprints;
+   smaller than the projector's), two blurred footprints, and the ray-traced ``wall``
+   scene (direct light, camera twice the projector's resolution);
 3. frames and relighting error (relative RMS of primal relighting over random patterns,
    of the floodlit dual image, captured energy) per method on the `box` scene (noisy
    sensor) and a direct-only synthetic scene;
@@ -46,7 +47,9 @@ from capture.plan import capture  # noqa: E402
 from capture.scoring import dual_error, energy_ratio, primal_error  # noqa: E402
 from capture_synthetic import direct_matrix, synthetic_rig  # noqa: E402
 from reflectance6d.transport import SparseTransport, Transport  # noqa: E402
+from rig.sim.build import build_rig  # noqa: E402
 from rig.sim.operators import FactoredOperator  # noqa: E402
+from rig.sim.scene import load_scene  # noqa: E402
 from rig.sim.simulated_rig import SimulatedRig  # noqa: E402
 from rig.sim.transport_rig import rig_from_transports  # noqa: E402
 
@@ -116,12 +119,20 @@ def _series_scenes(proj):
         ("sharp: blur 0.25, camera 5/4", lambda: synthetic_rig(proj, [five4], blur_sigma=0.25, radius=1)),
         ("blur 0.3, camera 5/8", lambda: synthetic_rig(proj, [five8], blur_sigma=0.3, radius=1)),
         ("blur 0.5, camera 5/8", lambda: synthetic_rig(proj, [five8], blur_sigma=0.5)),
+        ("ray-traced wall, camera 2x", lambda: build_rig(load_scene("wall", projector=proj, camera=(2 * proj[0], 2 * proj[1])),
+                                                           ideal=True)),
     ]
 
 
-def _series_run(rig, predict: bool) -> AdaptivePlan:
+#: threshold of the section-2 captures, relative to the largest true entry: 0 for the
+#: synthetic footprints (exact, finite support); 1e-3 for the ray-traced wall, whose
+#: Gaussian footprints have tails below any sensor's noise everywhere
+_SERIES_THRESHOLD = {"ray-traced wall, camera 2x": 1e-3}
+
+
+def _series_run(rig, predict: bool, threshold: float = 0.0) -> AdaptivePlan:
     plan = AdaptivePlan(rig.projector_shape, rig.camera_shapes, rig.channels,
-                        AdaptiveSettings(predict_children=predict), hierarchical=True)
+                        AdaptiveSettings(predict_children=predict, threshold=threshold), hierarchical=True)
     while (p := plan.next_pattern()) is not None:
         plan.observe(rig.acquire(p))
     return plan
@@ -132,8 +143,11 @@ def section_series(sizes) -> None:
     print("Frames with the seed's rule / with predict_children. Scenes: one projector pixel per camera pixel; "
           "sharp focus (Gaussian footprint sigma 0.25 px: at most 2x2 projector pixels; camera 5/4 of the projector, "
           "so camera pixels are smaller); blurred footprints (sigma 0.3 px: up to 3x3 pixels with weak sides; "
-          "sigma 0.5 px: 3x3 to 5x5), camera 5/8 of the projector. Noise-free; max |T - T_true| / max T_true of "
-          "the predicted capture in brackets.")
+          "sigma 0.5 px: 3x3 to 5x5), camera 5/8 of the projector; the ray-traced `wall` scene (direct light "
+          "only, projector blur 0.2 px, camera 2x the projector, threshold 1e-3 of the largest entry). Noise-free; "
+          "max |T - T_true| / max T_true of the predicted capture in brackets (for the wall, whose sub-threshold "
+          "light is stored at coarser levels: relative RMS of primal relighting over random patterns and the "
+          "captured energy).")
     labels = [lab for lab, _ in _series_scenes((64, 64))]
     print("| projector | 4·log4(pq)+1 | 1.5× bound | " + " | ".join(labels) + " |")
     details = []
@@ -141,13 +155,23 @@ def section_series(sizes) -> None:
         cells = []
         for lab, make in _series_scenes(proj):
             rig = make()
-            seed = _series_run(rig, False)
-            pred = _series_run(rig, True)
-            truth = rig.ground_truth()[0].to_full(dtype=np.float64).channel(0)
-            est = pred.result()[0].to_full(dtype=np.float64).channel(0)
-            err = float(abs(est - truth).max()) / float(truth.max())
+            truth_t = rig.ground_truth()[0]
+            rel = _SERIES_THRESHOLD.get(lab, 0.0)
+            thr = rel * float(truth_t.levels[0].matrix.data.max())
+            seed = _series_run(rig, False, thr)
+            pred = _series_run(rig, True, thr)
             ok = "≤" if pred.frames_observed <= 1.5 * ideal(proj) else ">"
-            cells.append(f"{seed.frames_observed} / **{pred.frames_observed}** ({ok} bound; {err:.0e})")
+            if rel == 0:  # exact: the largest entry error at full resolution
+                truth = truth_t.to_full(dtype=np.float64).channel(0)
+                est = pred.result()[0].to_full(dtype=np.float64).channel(0)
+                score = f"{float(abs(est - truth).max()) / float(truth.max()):.0e}"
+                del truth, est
+            else:  # sub-threshold light is stored at coarse levels: score relighting, not entries
+                est_t = pred.result()[0]
+                score = (f"primal {primal_error(est_t, truth_t, n_patterns=4):.1e}, "
+                         f"energy {float(energy_ratio(est_t, truth_t)[0]):.4f}")
+                del est_t
+            cells.append(f"{seed.frames_observed} / **{pred.frames_observed}** ({ok} bound; {score})")
             details.append(f"- {proj[1]}x{proj[0]} {lab}: seed frames per level {seed.frames_per_level}; predicted "
                            f"{pred.frames_per_level}, of which repair {pred.repair_frames_per_level}; "
                            f"pixels predicted {pred.predicted_pixels}, repaired {pred.repaired_pixels} "

@@ -6,11 +6,13 @@ or corner sees 2–4 parents, so it gets 8–16 mutually conflicting children an
 level needs ≥ 16 frames although the pixel sees only the children next to the edge.
 
 Prediction (``AdaptiveSettings.predict_children``): a pixel with ≥ 2 parents requests,
-of each parent ``B``, only the children that touch (8-neighbourhood on the child grid) a
-child of another of its parents — A|B side by side → A's column next to B and B's next
-to A; four blocks meeting at a corner → the four corner children. A parent none of whose
-children touches another parent (far-apart blocks), and a pixel with one parent, keep
-all children. The candidate sets are then 2×2 windows of the child grid (a king's graph:
+of each parent ``B``, only the children that touch (8-neighbourhood on the child grid)
+children of the largest number of its other parents — A|B side by side → A's column
+next to B and B's next to A; four blocks meeting at a corner → the four corner
+children; three blocks in an L → the three children at the junction (touching *any*
+other parent would give 3×3 windows there, and 12 frames per level). A parent none of
+whose children touches another parent (far-apart blocks), and a pixel with one parent,
+keep all children. The candidate sets are then 2×2 windows of the child grid (a king's graph:
 4 colours per level). Siblings always conflict (one clique per parent of its active
 children), so no frame lights two children of one parent.
 
