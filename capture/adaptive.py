@@ -189,17 +189,9 @@ class AdaptivePlan(Plan):
             sp, sm = P.sibling_cliques(blocks, pob, self.grids[level - 1].n_blocks)
             cliques = unique_cliques_csr(np.concatenate([indptr, indptr[-1] + sp[1:]]), np.concatenate([blocks, sm]))
             colour = self._color(cliques, grid)
-        active = np.zeros(grid.n_blocks, bool)
-        active[blocks] = True
-        colour[~active] = -1
-        n_colours = int(colour.max()) + 1
-        # one bucket of (row, block) pairs per colour (= frame), rows ascending in each
-        self._rows, self._blocks, self._bounds = K.bucket_by_colour(indptr, blocks, colour, n_colours)
-        self._colour = colour.astype(np.int32)
+        n_colours = self._set_frames(indptr, blocks, colour, grid)
         self._block_of_pixel = grid.block_of_pixel().astype(np.int32)
         self._single = single_pixel_blocks(grid)
-        self.n_colours = n_colours
-        self._frame_in_level = 0
         self.frames_per_level.append(n_colours)
         self.repair_frames_per_level.append(0)
         self._build_prediction(level)
@@ -208,6 +200,20 @@ class AdaptivePlan(Plan):
             self._cand = (indptr, blocks)
             self._spec_vals = np.zeros((self._rows.size, self.channels))
         self.level_compute_s.append(time.perf_counter() - t0)
+
+    def _set_frames(self, indptr, blocks, colour, grid) -> int:
+        """The frames of a candidate set (CSR by row) coloured by ``colour`` (per block of
+        ``grid``; blocks in no candidate set are never lit): one bucket of (row, block)
+        pairs per colour, rows ascending in each. Returns the number of frames."""
+        active = np.zeros(grid.n_blocks, bool)
+        active[blocks] = True
+        colour[~active] = -1
+        n_colours = int(colour.max()) + 1
+        self._rows, self._blocks, self._bounds = K.bucket_by_colour(indptr, blocks, colour, n_colours)
+        self._colour = colour.astype(np.int32)
+        self.n_colours = n_colours
+        self._frame_in_level = 0
+        return n_colours
 
     def _owners(self, level, indptr, blocks, requests):
         """The camera pixels as the greedy colouring's owner sets (a function, made when
@@ -340,21 +346,10 @@ class AdaptivePlan(Plan):
         r, b = P.repair_requests(rptr, rblk, bad)
         indptr = np.zeros(self.n_rows + 1, np.int64)
         K.count_children(r, b, gx, ny, nx, indptr)
-        np.cumsum(indptr, out=indptr)
-        child = np.empty(int(indptr[-1]), np.int32)
-        K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, indptr[:-1].copy(), child)
-        K.sort_segments(indptr, child)
+        indptr, child = _children_csr(indptr, [(r, b)], (gx, fgx, cy0, ny, cx0, nx))
         self.max_clique = max(self.max_clique, int(np.diff(indptr).max()))
         grid = self.grids[self.level]
-        colour = self._color(unique_cliques_csr(indptr, child), grid)
-        active = np.zeros(grid.n_blocks, bool)
-        active[child] = True
-        colour[~active] = -1
-        n_colours = int(colour.max()) + 1
-        self._rows, self._blocks, self._bounds = K.bucket_by_colour(indptr, child, colour, n_colours)
-        self._colour = colour.astype(np.int32)
-        self.n_colours = n_colours
-        self._frame_in_level = 0
+        n_colours = self._set_frames(indptr, child, self._color(unique_cliques_csr(indptr, child), grid), grid)
         self.frames_per_level[-1] += n_colours
         self.repair_frames_per_level[-1] = n_colours
         if self.frames_per_level[-1] > self._seed_bound:
@@ -443,31 +438,18 @@ class AdaptivePlan(Plan):
                 if self._predicting:  # one piece, rows ascending
                     o = np.flatnonzero(keep)[np.argsort(r[keep], kind="stable")]
                     self._requests = [(r[o], b[o], v[o])]
+        indptr, child = _children_csr(indptr, parts, (gx, fgx, cy0, ny, cx0, nx))
         if self._predicting:
-            self._predict_level(level, indptr, parts)
+            self._predict_level(level, indptr, child, parts)
             return
         self._requests = []
-        # the children of every kept request, grouped by row, ascending in each
-        np.cumsum(indptr, out=indptr)
-        child = np.empty(int(indptr[-1]), np.int32)
-        pos = indptr[:-1].copy()
-        for r, b in parts:
-            K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
-        K.sort_segments(indptr, child)
         self._start_level(level + 1, indptr, child, parts)
 
-    def _predict_level(self, level: int, indptr: np.ndarray, parts) -> None:
+    def _predict_level(self, level: int, indptr: np.ndarray, child: np.ndarray, parts) -> None:
         """The next level's candidates under prediction (see :mod:`capture.adaptive_predict`):
-        all children of the kept requests (``indptr``: their counts per row), of which a
-        pixel with several parents keeps those next to another parent's children."""
+        of all children of the kept requests (CSR by row), a pixel with several parents
+        keeps those next to another parent's children."""
         coarse, fine = self.grids[level], self.grids[level + 1]
-        gx, fgx, cy0, ny, cx0, nx = child_maps(coarse, fine)
-        np.cumsum(indptr, out=indptr)
-        child = np.empty(int(indptr[-1]), np.int32)
-        pos = indptr[:-1].copy()
-        for r, b in parts:
-            K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
-        K.sort_segments(indptr, child)
         self._seed_bound = int(np.diff(indptr).max())  # the seed's frames at this level are at least this
         pob = parent_of_blocks(coarse, fine)
         keep, predicted = P.predict_children(indptr, child, pob, coarse.n_blocks, *fine.grid_shape,
@@ -562,6 +544,23 @@ class AdaptivePlan(Plan):
             }
             out.append(Transport(shape, self.projector_shape, tuple(levels), meta))
         return out
+
+
+def _children_csr(counts: np.ndarray, parts, maps) -> tuple[np.ndarray, np.ndarray]:
+    """The children of every ``(rows, parents)`` piece grouped by row, ascending in each.
+
+    counts : (n_rows + 1,) int64, the children per row at ``[1:]`` (from
+    ``K.count_children``), turned into the row pointer in place; maps : ``child_maps``
+    of the two grids. Returns ``(indptr, children int32)``.
+    """
+    gx, fgx, cy0, ny, cx0, nx = maps
+    np.cumsum(counts, out=counts)
+    child = np.empty(int(counts[-1]), np.int32)
+    pos = counts[:-1].copy()
+    for r, b in parts:
+        K.scatter_children(r, b, gx, fgx, cy0, ny, cx0, nx, pos, child)
+    K.sort_segments(counts, child)
+    return counts, child
 
 
 class _Store:
