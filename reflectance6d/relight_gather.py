@@ -24,8 +24,6 @@ the additions differs).
 
 from __future__ import annotations
 
-import functools
-
 import numba
 import numpy as np
 from llvmlite import ir
@@ -33,6 +31,8 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
+from .relight_kernels import _order as visit_order
+from .relight_kernels import kernel_values
 
 __all__ = ["gather_rows_into", "transpose", "pad4", "warm_up"]
 
@@ -161,15 +161,6 @@ def _gather_rows(indptr, indices, values, x4, out, r0, order, scale):  # pragma:
             out[o, c] += scale * s[c]
 
 
-def _kernel_values(values: np.ndarray) -> np.ndarray:
-    v = np.ascontiguousarray(values)
-    if v.dtype == np.float16:
-        return v.view(np.uint16)
-    if v.dtype not in (np.float32, np.float64, np.uint16):
-        raise ShapeError(f"values of dtype {v.dtype} are not float16/float32/float64")
-    return v
-
-
 def pad4(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """(n, C ≤ 4) → C-contiguous (n, 4) float64 ``x · scale``, lanes ≥ C zero, 32-byte aligned."""
     x = np.asarray(x)
@@ -198,7 +189,7 @@ def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None,
     check_indices : scan the rows' indices against ``len(x4)`` first (one more pass
         over them); pass False only for indices known to be in range.
     """
-    values = _kernel_values(values)
+    values = kernel_values(values)
     n = indptr.shape[0] - 1
     r0, r1 = (0, n) if rows is None else (int(rows[0]), int(rows[1]))
     if indptr.dtype != np.int64 or indptr.ndim != 1:
@@ -218,22 +209,7 @@ def gather_rows_into(indptr, indices, values, x4, out, *, rows=None, order=None,
         lo, hi = int(indptr[r0]), int(indptr[r1])
         if hi > lo and int(indices[lo:hi].max()) >= x4.shape[0]:
             raise ShapeError(f"an index {int(indices[lo:hi].max())} is outside x4's {x4.shape[0]} rows")
-    if order is None:
-        order = _identity(r1 - r0)
-    else:
-        order = np.asarray(order)
-        if order.dtype != np.int64 or order.shape != (r1 - r0,):
-            raise ShapeError(f"order must be int64 ({r1 - r0},), got {order.dtype} {order.shape}")
-        if order.size and (int(order.min()) < 0 or int(order.max()) >= r1 - r0):
-            raise ShapeError(f"order holds offsets outside 0..{r1 - r0 - 1}")
-    _gather_rows(indptr, indices, values, x4, out, r0, order, float(scale))
-
-
-@functools.lru_cache(maxsize=16)
-def _identity(n: int) -> np.ndarray:
-    a = np.arange(n, dtype=np.int64)
-    a.setflags(write=False)
-    return a
+    _gather_rows(indptr, indices, values, x4, out, r0, visit_order(order, r1 - r0), float(scale))
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
