@@ -72,16 +72,21 @@ def copy_bandwidth(n_threads: int, nbytes: int = 512 * 2**20, repeats: int = 5) 
     def work(lo, hi):
         np.copyto(b[lo:hi], a[lo:hi])
 
+    return 2 * a.nbytes / best_threaded(work, bounds, repeats)
+
+
+def best_threaded(work, args: list[tuple], repeats: int) -> float:
+    """Best wall time (s) of running ``work(*a)`` for every ``a`` in ``args``, one thread each."""
     best = np.inf
     for _ in range(repeats):
-        ts = [threading.Thread(target=work, args=bd) for bd in bounds]
+        ts = [threading.Thread(target=work, args=a) for a in args]
         t0 = time.perf_counter()
         for t in ts:
             t.start()
         for t in ts:
             t.join()
         best = min(best, time.perf_counter() - t0)
-    return 2 * a.nbytes / best
+    return best
 
 
 @numba.njit(nogil=True, cache=True)
@@ -104,16 +109,7 @@ def read_bandwidth(arrays, n_threads: int, repeats: int = 3) -> float:
         for w in ws:
             _sum_words(w)
 
-    best = np.inf
-    for _ in range(repeats):
-        ts = [threading.Thread(target=work, args=(p,)) for p in parts]
-        t0 = time.perf_counter()
-        for t in ts:
-            t.start()
-        for t in ts:
-            t.join()
-        best = min(best, time.perf_counter() - t0)
-    return sum(w.nbytes for w in words) / best
+    return sum(w.nbytes for w in words) / best_threaded(work, [(p,) for p in parts], repeats)
 
 
 def timed(fn, repeats: int = 3):
