@@ -14,7 +14,7 @@ from reflectance6d.transport import SparseTransport
 from rig.sim.operators import FactoredOperator, SparseOperator, SumOperator
 from rig.sim.simulated_rig import SimulatedRig
 
-__all__ = ["direct_matrix", "interreflection_operator", "synthetic_rig"]
+__all__ = ["direct_matrix", "interreflection_operator", "synthetic_rig", "capture_and_replay"]
 
 
 def direct_matrix(
@@ -88,3 +88,28 @@ def synthetic_rig(projector_shape, camera_shapes, *, interreflection=0.0, channe
         ops.append(SumOperator(terms, d.shape, channels) if len(terms) > 1 else terms[0])
     return SimulatedRig(ops, camera_shapes, projector_shape, channels, sensor=sensor,
                         exposures_s=exposures_s, seed=seed, **rig_options)
+
+
+def capture_and_replay(method, rig, settings):
+    """Run ``method``'s plan on ``rig`` recording every (pattern, frames), replay the
+    record into a fresh plan, and assert the replay asks for the same patterns and ends
+    with bit-identical levels. Returns the first plan (for further checks)."""
+    plan = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
+    journal = []
+    while (p := plan.next_pattern()) is not None:
+        frames = rig.acquire(p)
+        journal.append((p, frames))
+        plan.observe(frames)
+    first = plan.result()[0]
+    replay = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
+    for p, frames in journal:
+        np.testing.assert_array_equal(replay.next_pattern(), p)
+        replay.observe(frames)
+    assert replay.next_pattern() is None
+    second = replay.result()[0]
+    assert len(first.levels) == len(second.levels)
+    for a, b in zip(first.levels, second.levels):
+        np.testing.assert_array_equal(a.matrix.indptr, b.matrix.indptr)
+        np.testing.assert_array_equal(a.matrix.indices, b.matrix.indices)
+        np.testing.assert_array_equal(a.matrix.data, b.matrix.data)
+    return plan

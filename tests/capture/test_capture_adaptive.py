@@ -6,7 +6,7 @@ import pytest
 from capture.adaptive import AdaptivePlan, AdaptiveSettings
 from capture.plan import capture, get_method
 from capture.scoring import dual_error, energy_ratio, primal_error
-from capture_synthetic import direct_matrix, synthetic_rig
+from capture_synthetic import capture_and_replay, direct_matrix, synthetic_rig
 from reflectance6d.transport import SparseTransport, Transport
 from rig.sim.operators import FactoredOperator, SparseOperator, SumOperator
 from rig.sim.simulated_rig import SimulatedRig
@@ -135,24 +135,7 @@ def test_journal_replay_reproduces_the_plan_exactly():
     rig = _weak_dense_rig((16, 16), (12, 16), fraction=0.2)
     method = get_method("adaptive-hierarchical")
     settings = AdaptiveSettings(threshold=3 * rig.noise_sigma()[0])
-    plan = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
-    journal = []
-    while (p := plan.next_pattern()) is not None:
-        frames = rig.acquire(p)
-        journal.append((p, frames))
-        plan.observe(frames)
-    first = plan.result()[0]
-    replay = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
-    for p, frames in journal:
-        np.testing.assert_array_equal(replay.next_pattern(), p)
-        replay.observe(frames)
-    assert replay.next_pattern() is None
-    second = replay.result()[0]
-    assert len(first.levels) == len(second.levels)
-    for a, b in zip(first.levels, second.levels):
-        np.testing.assert_array_equal(a.matrix.indptr, b.matrix.indptr)
-        np.testing.assert_array_equal(a.matrix.indices, b.matrix.indices)
-        np.testing.assert_array_equal(a.matrix.data, b.matrix.data)
+    capture_and_replay(method, rig, settings)
 
 
 def _all_conflict_rig(proj, cam):

@@ -8,7 +8,7 @@ import pytest
 from capture.adaptive import AdaptivePlan, AdaptiveSettings
 from capture.plan import capture, get_method
 from capture.scoring import dual_error, energy_ratio
-from capture_synthetic import direct_matrix, synthetic_rig
+from capture_synthetic import capture_and_replay, direct_matrix, synthetic_rig
 from reflectance6d.transport import SparseTransport, Transport
 from rig.sim.transport_rig import rig_from_transports
 
@@ -143,22 +143,5 @@ def test_journal_replay_with_repairs_reproduces_the_plan():
                         seed=2)
     method = get_method("adaptive-hierarchical")
     settings = AdaptiveSettings(threshold=3 * rig.noise_sigma()[0], predict_children=True)
-    plan = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
-    journal = []
-    while (p := plan.next_pattern()) is not None:
-        frames = rig.acquire(p)
-        journal.append((p, frames))
-        plan.observe(frames)
+    plan = capture_and_replay(method, rig, settings)
     assert plan.repaired_pixels > 0 and plan.predicted_pixels > plan.repaired_pixels
-    first = plan.result()[0]
-    replay = method.plan(rig.projector_shape, rig.camera_shapes, settings=settings)
-    for p, frames in journal:
-        np.testing.assert_array_equal(replay.next_pattern(), p)
-        replay.observe(frames)
-    assert replay.next_pattern() is None
-    second = replay.result()[0]
-    assert len(first.levels) == len(second.levels)
-    for a, b in zip(first.levels, second.levels):
-        np.testing.assert_array_equal(a.matrix.indptr, b.matrix.indptr)
-        np.testing.assert_array_equal(a.matrix.indices, b.matrix.indices)
-        np.testing.assert_array_equal(a.matrix.data, b.matrix.data)
