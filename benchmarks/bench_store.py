@@ -18,14 +18,16 @@ Prints, for the field store (pcodec, float16 values unless noted):
 - the memory-bandwidth bound of the in-memory dual, for each of its two products:
   bytes the product must touch divided by the measured copy bandwidth (numpy copy of
   512 MB, read + written bytes per second), with 1 and 2 threads. ``rows`` (scatter
-  over camera rows): indices 4 B + values 6 B per entry, row pointer and light
-  (8 + 24 B) per camera pixel, the float64 RGB output read and written once per
-  position (48 B per projector pixel). ``columns`` (gather over the transposed
-  matrices): the same per entry, a block pointer and the output's read and write per
-  projector pixel and position (8 + 48 B), the 4-lane padded light per camera pixel
-  (32 B);
-- next to it, the time of a read-only pass over the entries' index and value bytes
-  (the floor of any product that reads every entry once, at this machine's read
+  over camera rows of the CSR as loaded): indices 4 B + values 6 B per entry, row
+  pointer and light (8 + 24 B) per camera pixel, the float64 RGB output read and
+  written once per position (48 B per projector pixel). ``columns`` (gather over the
+  packed transposes, reflectance6d.relight_packed): the packed streams as built (8 B
+  per entry, one 8 B header per column and segment, ≤ 1 pad record per segment) and
+  their column offsets (8 B per projector pixel), the float32 4-lane light (16 B per
+  camera pixel) and the output's read and write per projector pixel and position
+  (48 B);
+- next to each, the time of a read-only pass over the bytes its entries occupy (the
+  floor of any product that reads every entry once, at this machine's read
   bandwidth, which is lower than its copy bandwidth counted in both directions).
 """
 
@@ -170,8 +172,10 @@ def main(argv=None) -> int:
         print(f"load raw for relighting (float16 kept): {t_load / n_pos:.2f} s per position, "
               f"{csr_bytes / 1e9:.2f} GB in memory")
         t_tr, _ = timed(lambda: mem.build_transposed(), repeats=1)
-        print(f"transposed copies for the gathering dual: {t_tr / n_pos:.2f} s per position, "
-              f"+{(mem.nbytes - csr_bytes) / 1e9:.2f} GB")
+        forms = [mem.columns(k, li) for k in mem.keys() for li in range(len(mem.view(k).levels))]
+        packed_bytes = sum(f.nbytes for f in forms)
+        print(f"packed transposes for the gathering dual: {t_tr / n_pos:.2f} s per position, "
+              f"+{(mem.nbytes - csr_bytes) / 1e9:.2f} GB ({packed_bytes / sum(nnz):.2f} B per entry)")
         del views, bases
 
         # ---- relight
@@ -182,21 +186,23 @@ def main(argv=None) -> int:
         n_proj = proj[0] * proj[1]
         # bytes each product must move at least once per relight (see the docstring)
         touched_rows = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
-        touched_cols = sum(nnz) * (4 + 6) + n_pos * n_proj * (8 + 3 * 8 * 2) + n_pos * n_cam * 32
+        touched_cols = packed_bytes + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
         bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
-        arrays = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
-        rd1, rd2 = read_bandwidth(arrays, 1), read_bandwidth(arrays, 2)
-        entry_bytes = sum(a.nbytes for a in arrays)
+        csr_entries = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
+        streams = [f.stream for f in forms]
         print(f"\n## dual relight of {n_pos} positions (float64 accumulation)")
         print(f"copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), {bw2 / 1e9:.1f} GB/s (2 threads), read + written bytes")
-        print(f"read-only pass over the entries' {entry_bytes / 1e9:.2f} GB (indices + values, no arithmetic): "
-              f"{entry_bytes / rd1:.3f} s = {rd1 / 1e9:.1f} GB/s (1 thread), {entry_bytes / rd2:.3f} s = "
-              f"{rd2 / 1e9:.1f} GB/s (2 threads)")
         relight.dual(mem, {keys[0]: lights[keys[0]]})  # compile / warm
         ref = None
-        for product, touched in [("columns", touched_cols), ("rows", touched_rows)]:
+        for product, touched, entries, what in [("columns", touched_cols, streams, "packed streams"),
+                                                 ("rows", touched_rows, csr_entries, "CSR indices + values")]:
+            entry_bytes = sum(a.nbytes for a in entries)
+            rd1, rd2 = read_bandwidth(entries, 1), read_bandwidth(entries, 2)
             print(f"{product}: bytes touched {touched / 1e9:.2f} GB; bandwidth bound {touched / bw1:.3f} s (1 thread), "
                   f"{touched / bw2:.3f} s (2 threads)")
+            print(f"  read-only pass over the {entry_bytes / 1e9:.2f} GB of {what} (no arithmetic): "
+                  f"{entry_bytes / rd1:.3f} s = {rd1 / 1e9:.1f} GB/s (1 thread), {entry_bytes / rd2:.3f} s = "
+                  f"{rd2 / 1e9:.1f} GB/s (2 threads)")
             for spec, bw in [("serial", bw1), ("threads:2", bw2)]:
                 t, img = timed(lambda spec=spec, product=product: relight.dual(mem, lights, executor=spec, product=product))
                 ref = img if ref is None else ref

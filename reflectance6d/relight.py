@@ -29,10 +29,10 @@ starts and stops its pool on every call; for many relights pass one open executo
 fastest from memory: ``MemorySource.from_store(store)`` keeps float16 values as stored
 (use a thread executor with it; the kernels release the GIL). In memory the dual
 can gather over transposed copies of the matrices (``from_store(...,
-transposed=True)`` or :meth:`MemorySource.build_transposed`; as much memory again),
-each worker owning a range of projector blocks; from a store, without the copies, or
-for a light on few camera rows, it scatters over camera row blocks
-(``dual(..., product=...)``).
+transposed=True)`` or :meth:`MemorySource.build_transposed`; float16 levels are
+packed at 8 bytes per entry, others take as much memory again), each worker owning a
+range of projector blocks; from a store, without the copies, or for a light on few
+camera rows, it scatters over camera row blocks (``dual(..., product=...)``).
 Inputs are validated before any work: wrong shapes, unknown views, NaN or inf raise
 ShapeError / StoreError naming the problem.
 """
@@ -46,8 +46,7 @@ import numpy as np
 
 from .errors import ConfigError, ShapeError, StoreError
 from .executors import executor_workers, open_executor, run_tasks
-from .relight_gather import pad4
-from .relight_tasks import (MemorySource, StoreSource, as_source, dual_columns_task, dual_task, grid_id,
+from .relight_tasks import (MemorySource, StoreSource, as_source, column_lights, dual_columns_task, dual_task, grid_id,
                             plan_column_tasks, plan_tasks, primal_task)
 from .store_layout import ViewKey, parse_key
 from .transport import as_pattern
@@ -142,7 +141,9 @@ def dual(
         if needed, as much memory again) or "auto" (columns when the field is in
         memory with its transposed copies built — ``MemorySource.from_store(...,
         transposed=True)`` — and the light covers at least half of the entries,
-        else rows). The result is the same to float64 rounding.
+        else rows). Results agree to float64 rounding, except that packed float16
+        levels (columns) form their products in float32: relative error ≤ 10⁻⁵ of
+        Σ|T||c''| per block, far below the float16 values' own 5·10⁻⁴.
     """
     if upsample not in ("bicubic", "box"):
         raise ConfigError(f"upsample={upsample!r} is not 'bicubic' or 'box'")
@@ -204,10 +205,10 @@ def _dual_by_columns(source, y, executor, progress, grids) -> dict[str, np.ndarr
     for key in keys:
         for lv in source.view(key).levels:
             grids[grid_id(lv.grid)] = lv.grid
-    lights4 = {key: pad4(y[key]) for key in keys}
+    lights = column_lights(source, {key: y[key] for key in keys})
     with open_executor(executor, preload=_PRELOAD) as ex:
         tasks = plan_column_tasks(source, keys, executor_workers(ex))
-        results = run_tasks(ex, dual_columns_task, [(source, gid, j0, j1, pairs, lights4) for gid, j0, j1, pairs in tasks],
+        results = run_tasks(ex, dual_columns_task, [(source, gid, j0, j1, pairs, lights) for gid, j0, j1, pairs in tasks],
                             label="relight dual", progress=progress)
     totals: dict[str, np.ndarray] = {}
     for gid, j0, part in results:

@@ -24,6 +24,8 @@ the additions differs).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 from llvmlite import ir
@@ -34,7 +36,7 @@ from .errors import ShapeError
 from .relight_kernels import _order as visit_order
 from .relight_kernels import kernel_values
 
-__all__ = ["gather_rows_into", "transpose", "pad4", "warm_up"]
+__all__ = ["gather_rows_into", "transpose", "pad4", "TransposedColumns", "warm_up"]
 
 _LANES = 4
 _PREFETCH = 128  # entries
@@ -157,21 +159,31 @@ def _gather_rows(indptr, indices, values, x4, out, r0, order, scale):  # pragma:
         o = order[k]
         r = r0 + o
         s = _row_dot4(indices, values, x4, indptr[r], indptr[r + 1], nc)
-        for c in range(nc):
-            out[o, c] += scale * s[c]
+        # constant tuple indices: a loop over c would index the tuple through a jump table
+        out[o, 0] += scale * s[0]
+        if nc > 1:
+            out[o, 1] += scale * s[1]
+        if nc > 2:
+            out[o, 2] += scale * s[2]
+        if nc > 3:
+            out[o, 3] += scale * s[3]
 
 
-def pad4(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """(n, C ≤ 4) → C-contiguous (n, 4) float64 ``x · scale``, lanes ≥ C zero, 32-byte aligned."""
+def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64) -> np.ndarray:
+    """(n, C ≤ 4) → C-contiguous (n, 4) ``x · scale`` in ``dtype`` (float64 or float32),
+    lanes ≥ C zero, rows aligned to their size (32 or 16 bytes)."""
     x = np.asarray(x)
     if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
         raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise ShapeError(f"pad4 makes float64 or float32, not {dtype}")
     n = x.shape[0]
-    raw = np.empty(n * _LANES + _LANES)
-    off = (-(raw.ctypes.data // 8)) % _LANES
+    raw = np.empty(n * _LANES + _LANES, dtype)
+    off = (-(raw.ctypes.data // dtype.itemsize)) % _LANES
     out = raw[off : off + n * _LANES].reshape(n, _LANES)
     out[:, x.shape[1]:] = 0.0
-    np.multiply(x, scale, out=out[:, : x.shape[1]])
+    np.multiply(x, scale, out=out[:, : x.shape[1]], casting="same_kind")
     return out
 
 
@@ -247,6 +259,54 @@ def transpose(indptr, indices, values, n_cols: int):
     t_val = np.empty_like(raw)
     _transpose(np.asarray(indptr, np.int64), indices, raw, int(n_cols), t_ptr, t_idx, t_val)
     return t_ptr, t_idx, (t_val.view(np.float16) if values.dtype == np.float16 else t_val)
+
+
+@dataclass(frozen=True)
+class TransposedColumns:
+    """One view-level's transpose as a CSR (:func:`transpose`), for the float64 gather.
+
+    The *column form* interface (shared with
+    :class:`~reflectance6d.relight_packed.PackedColumns`): ``work``, ``nbytes``,
+    ``light(y)`` and ``dual_into(light, out, j0, j1, scale)``.
+
+    indptr (n_cols + 1,) int64; indices (nnz,) uint32 camera pixels; values (nnz, C ≤ 4)
+    float16/32/64 as stored; n_camera : the light's length.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    values: np.ndarray
+    n_camera: int
+
+    @classmethod
+    def of(cls, indptr, indices, values, n_cols: int, n_camera: int) -> "TransposedColumns":
+        """Transpose a (n_camera × n_cols) CSR."""
+        return cls(*transpose(indptr, indices, values, n_cols), int(n_camera))
+
+    @property
+    def n_cols(self) -> int:
+        return self.indptr.shape[0] - 1
+
+    @property
+    def work(self) -> np.ndarray:
+        """(n_cols + 1,) cumulative entries of the columns, for planning."""
+        return self.indptr
+
+    @property
+    def nbytes(self) -> int:
+        return self.indptr.nbytes + self.indices.nbytes + self.values.nbytes
+
+    def light(self, y: np.ndarray) -> tuple[np.ndarray, float]:
+        """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1)."""
+        return pad4(y), 1.0
+
+    def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:
+        """``out[j - j0] += scale · Σ_i T[i, j] · light[i]`` for columns ``[j0, j1)``, float64 throughout."""
+        if light4.shape[0] != self.n_camera:
+            raise ShapeError(f"light has {light4.shape[0]} pixels, the view {self.n_camera}")
+        # the transpose lists camera pixels < n_camera by construction: no index scan
+        gather_rows_into(self.indptr, self.indices, self.values, light4, out, rows=(j0, j1), scale=scale,
+                         check_indices=False)
 
 
 def warm_up() -> None:

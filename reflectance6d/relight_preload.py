@@ -5,7 +5,8 @@ kernels (from numba's on-disk cache) are in memory before work arrives. In a
 ``forkserver`` pool this happens once in the server and every forked worker inherits it.
 """
 
-from . import relight_gather, relight_kernels
+from . import relight_gather, relight_kernels, relight_packed
 
 relight_kernels.warm_up()
 relight_gather.warm_up()
+relight_packed.warm_up()

@@ -13,11 +13,13 @@ tasks of roughly equal entry counts; a task accumulates its units in float64 and
 returns per-grid block totals (dual) or camera-row values (primal).
 
 In memory the dual can instead run over the *transposed* matrices (projector blocks ×
-camera pixels, :meth:`MemorySource.transposed`, built once per view and level and
+camera pixels, :meth:`MemorySource.columns`, built once per view and level and
 cached): a task then owns a range of projector blocks of one grid, sums every view's
-terms for them in registers (:mod:`reflectance6d.relight_gather`) and returns just
-that range (:func:`plan_column_tasks`, :func:`dual_columns_task`), so workers never
-update the same accumulator and no scattered read-modify-write is done.
+terms for them in registers and returns just that range (:func:`plan_column_tasks`,
+:func:`dual_columns_task`), so workers never update the same accumulator and no
+scattered read-modify-write is done. float16 levels with ≤ 3 channels are held packed,
+8 bytes per entry (:mod:`reflectance6d.relight_packed`, float32 products); others as a
+transposed CSR summed in float64 (:mod:`reflectance6d.relight_gather`).
 """
 
 from __future__ import annotations
@@ -31,13 +33,14 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ShapeError, StoreError
-from .relight_gather import gather_rows_into, transpose
+from .relight_gather import TransposedColumns, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
+from .relight_packed import PackedColumns, pack_columns, packable
 from .store_layout import ViewKey, parse_key
 from .transport import BlockGrid, Transport
 
 __all__ = ["SourceView", "SourceLevel", "StoreSource", "MemorySource", "as_source", "plan_tasks",
-           "plan_column_tasks", "dual_task", "dual_columns_task", "primal_task", "grid_id"]
+           "plan_column_tasks", "dual_task", "dual_columns_task", "column_lights", "primal_task", "grid_id"]
 
 
 def grid_id(grid: BlockGrid) -> str:
@@ -131,7 +134,7 @@ class MemorySource:
         self._camera_shapes = camera_shapes
         self.row_block = int(row_block)
         self._meta = {}
-        self._transposed: dict[tuple[ViewKey, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._columns: dict[tuple[ViewKey, int], PackedColumns | TransposedColumns] = {}
         for key, levels in views.items():
             hc, wc = camera_shapes[key]
             n = hc * wc
@@ -215,23 +218,28 @@ class MemorySource:
     def nbytes(self) -> int:
         """Bytes held: the CSR arrays and any transposed copies built so far."""
         csr = sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
-        return csr + sum(a.nbytes for arrs in self._transposed.values() for a in arrs)
+        return csr + sum(c.nbytes for c in self._columns.values())
 
-    def transposed(self, key, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Level ``level`` of view ``key`` as the CSR of its transpose: ``(indptr
-        (n_blocks + 1,) int64, camera pixel numbers (nnz,) uint32, values (nnz, C) as
-        stored)`` — values still to be multiplied by the level's scale. Built on first
-        use (one counting pass, as much memory again as the level) and cached."""
+    def columns(self, key, level: int) -> PackedColumns | TransposedColumns:
+        """Level ``level`` of view ``key`` transposed (projector blocks × camera pixels)
+        for the gathering dual, built on first use and cached: packed (8 B per entry,
+        float32 products) for float16 values with ≤ 3 channels, else a transposed CSR
+        (float64). Values are still to be multiplied by the level's :meth:`scale`."""
         key = parse_key(key)
         k = (key, int(level))
-        t = self._transposed.get(k)
-        if t is None:
+        c = self._columns.get(k)
+        if c is None:
             grid, indptr, indices, values, _scale = self._views[key][level]
-            t = self._transposed[k] = transpose(indptr, indices, values, grid.n_blocks)
-        return t
+            n_camera = self._meta[key].n_camera
+            if packable(values):
+                c = pack_columns(*transpose(indptr, indices, values, grid.n_blocks), n_camera)
+            else:
+                c = TransposedColumns.of(indptr, indices, values, grid.n_blocks, n_camera)
+            self._columns[k] = c
+        return c
 
     def has_transposed(self, key, level: int) -> bool:
-        return (parse_key(key), int(level)) in self._transposed
+        return (parse_key(key), int(level)) in self._columns
 
     def build_transposed(self, keys=None, *, progress: bool = False) -> None:
         """Build (and cache) the transposed matrices of every level of the given views."""
@@ -241,7 +249,7 @@ class MemorySource:
         with Progress("transpose", len(ks), enabled=progress) as bar:
             for key in ks:
                 for level in range(len(self._views[key])):
-                    self.transposed(key, level)
+                    self.columns(key, level)
                 bar.update()
 
     def scale(self, key, level: int) -> float:
@@ -307,7 +315,7 @@ def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[
     """Split the projector blocks of every grid into ranges of similar work.
 
     The work of a block range is its entry count summed over the views (and levels)
-    with that grid, from the transposed matrices (built here if needed). Returns
+    with that grid, from the column forms (built here if needed). Returns
     ``[(grid_id, j0, j1, [(key, level), ...]), ...]``: each task covers blocks
     ``[j0, j1)`` of one grid for all the listed (view, level) pairs.
     """
@@ -322,7 +330,7 @@ def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[
     for gid, pairs in by_grid.items():
         cum = np.zeros(grids[gid].n_blocks + 1, np.int64)
         for key, li in pairs:
-            cum += source.transposed(key, li)[0]
+            cum += source.columns(key, li).work
         work[gid] = cum
     total = sum(int(c[-1]) for c in work.values())
     if total == 0:
@@ -346,25 +354,36 @@ def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[
 
 
 def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs: list[tuple],
-                      lights4: dict) -> tuple[str, int, np.ndarray]:
+                      lights: dict) -> tuple[str, int, np.ndarray]:
     """Blocks ``[j0, j1)`` of one grid: ``Σ_(key, level) scale · T_klᵀ y_k`` there.
 
-    pairs : ``[(key, level), ...]`` with this grid; lights4 : key → (n_camera, 4)
-    float64 light from :func:`~reflectance6d.relight_gather.pad4`
+    pairs : ``[(key, level), ...]`` with this grid; lights : ``(key, form type) →
+    (array, factor)`` from the forms' ``light`` (:func:`column_lights`)
     returns ``(grid_id, j0, (j1 - j0, C) float64 block totals)``
     """
     out = np.zeros((j1 - j0, source.channels))
     for key, level in pairs:
-        y4 = lights4.get(key)
-        if y4 is None:
+        form = source.columns(key, level)
+        light = lights.get((key, type(form).__name__))
+        if light is None:
             continue
-        if y4.shape[0] != source.view(key).n_camera:
-            raise ShapeError(f"light of view {key} has {y4.shape[0]} pixels, the view {source.view(key).n_camera}")
-        tp, ti, tv = source.transposed(key, level)
-        # the transpose lists camera pixels < n_camera by construction: no index scan
-        gather_rows_into(tp, ti, tv, y4, out, rows=(j0, j1), scale=source.scale(key, level), check_indices=False)
+        x, factor = light
+        form.dual_into(x, out, j0, j1, scale=source.scale(key, level) * factor)
     return gid, j0, out
 
+
+def column_lights(source: "MemorySource", y: Mapping) -> dict:
+    """The lights the column forms of the lit views read: ``(key, form type) → (array, factor)``."""
+    lights = {}
+    for key, yk in y.items():
+        if yk.shape[0] != source.view(key).n_camera:
+            raise ShapeError(f"light of view {key} has {yk.shape[0]} pixels, the view {source.view(key).n_camera}")
+        for level in range(len(source.view(key).levels)):
+            form = source.columns(key, level)
+            k = (key, type(form).__name__)
+            if k not in lights:
+                lights[k] = form.light(yk)
+    return lights
 
 
 def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@ import scipy.sparse as sp
 
 from reflectance6d import relight
 from reflectance6d.errors import ShapeError
-from reflectance6d.relight_gather import gather_rows_into, pad4, transpose
+from reflectance6d.relight_gather import TransposedColumns, gather_rows_into, pad4, transpose
 from reflectance6d.relight_kernels import tile_order
 from reflectance6d.relight_tasks import MemorySource, plan_column_tasks
 from reflectance6d.store import ViewKey
@@ -104,9 +104,11 @@ def test_dual_by_columns_and_by_rows_agree_with_transport_dual(views):
         for ex in ("serial", "threads:3"):
             got = relight.dual(mem, lights, executor=ex)
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
-    # the transposed copies are cached (one per view and level) and counted in nbytes
+    # the transposed copies (float32 values: transposed CSRs) are cached, one per view
+    # and level, and counted in nbytes
     expected = sum((lv.grid.n_blocks + 1) * 8 + lv.matrix.nnz * (4 + 3 * 4) for v in views for lv in v.levels)
-    assert len(mem._transposed) == 2 * len(keys) and mem.nbytes - csr_bytes == expected
+    assert all(isinstance(mem.columns(k, l), TransposedColumns) for k in keys for l in range(2))
+    assert len(mem._columns) == 2 * len(keys) and mem.nbytes - csr_bytes == expected
 
 
 def test_column_tasks_cover_every_block_once_and_balance_entries(views):
@@ -118,11 +120,11 @@ def test_column_tasks_cover_every_block_once_and_balance_entries(views):
     for gid, j0, j1, pairs in tasks:
         grid = next(lv.grid for lv in mem.view(pairs[0][0]).levels if relight.grid_id(lv.grid) == gid)
         covered.setdefault(gid, np.zeros(grid.n_blocks, int))[j0:j1] += 1
-        per_task.append(sum(int(mem.transposed(k, l)[0][j1] - mem.transposed(k, l)[0][j0]) for k, l in pairs))
+        per_task.append(sum(int(mem.columns(k, l).work[j1] - mem.columns(k, l).work[j0]) for k, l in pairs))
     for gid, c in covered.items():
         assert np.all(c <= 1)
         # blocks no task covers have no entries in any view
-        total = sum(mem.transposed(k, l)[0] for k in keys for l, lv in enumerate(mem.view(k).levels)
+        total = sum(mem.columns(k, l).work for k in keys for l, lv in enumerate(mem.view(k).levels)
                     if relight.grid_id(lv.grid) == gid)
         assert np.all(np.diff(total)[c == 0] == 0)
     assert sum(per_task) == sum(v.nnz for v in views)

@@ -1,0 +1,347 @@
+"""Packed columns: the dual ``p'' = Tᵀ c''`` over float16 transports in one 8-byte word per entry.
+
+The transposed matrix of one view and level (projector blocks × camera pixels) is held
+as a single stream of little-endian uint64 words, column after column:
+
+- a *segment header* ``base | n << 32 | more << 63``: ``base`` the first camera pixel of
+  the segment, ``n`` (even) the number of records that follow, ``more`` set when the
+  column goes on in another segment;
+- ``n`` *records* ``v0 | v1 << 16 | v2 << 32 | offset << 48``: the entry's (up to) three
+  channels as float16 bits and its camera pixel ``base + offset``. A column's camera
+  pixels are ascending; a segment ends where the offset would exceed 65535, so any
+  column fits (a wide one takes several segments). A segment with an odd number of
+  entries is padded with one zero record.
+
+Every column has at least one header (an empty one: ``n = 0``), so ``offsets[j]`` (the
+word where column ``j`` starts) is all a task needs to start anywhere.
+
+Against the transposed CSR of :mod:`reflectance6d.relight_gather` (4-byte index + 6-byte
+values per entry, two streams) this reads 8 bytes per entry from one stream, and the
+inner loop (LLVM IR, :func:`_column_dot`) handles two entries per vector operation: one
+16-byte load of two records, the offset lanes masked off, one float16 → float32
+conversion of 8 lanes, two 16-byte loads of the light and one fused multiply-add.
+
+Precision: products are formed in float32 (the light is rounded to float32, relative
+error ≤ 6·10⁻⁸, far below the float16 values' own 5·10⁻⁴) and summed in float32 over at
+most :data:`CHUNK` entries of a column; those partial sums, the columns and all views
+and levels are summed in float64. Only float16 values with at most 3 channels pack;
+other transports use the float64 gather of :mod:`~reflectance6d.relight_gather`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+from .errors import ShapeError
+from .relight_gather import pad4
+
+__all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
+
+CHUNK = 64  # records summed in float32 before the float64 accumulator takes them
+MAX_OFFSET = 0xFFFF  # largest camera-pixel offset from a segment's base
+_PREFETCH_WORDS = 256  # software prefetch distance along the stream (2 KiB)
+_CHANNELS = 3
+
+
+def packable(values: np.ndarray) -> bool:
+    """Whether a level's (nnz, C) values can be packed: float16 with C ≤ 3."""
+    return values.dtype == np.float16 and values.ndim == 2 and 1 <= values.shape[1] <= _CHANNELS
+
+
+def _declare(module, name: str, fnty):
+    try:
+        return module.get_global(name)
+    except KeyError:
+        return ir.Function(module, fnty, name)
+
+
+@intrinsic
+def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
+    """(float64 × 4) the dot product of the column starting at word ``w`` of ``stream``
+    with ``light`` ((m, 4) float32, C-contiguous, lane 3 zero), lane c = channel c."""
+    if stream.dtype != types.uint64 or light.dtype != types.float32:
+        return None
+    sig = types.UniTuple(types.float64, 4)(stream, light, w)
+
+    def codegen(context, builder, signature, args):
+        i16, i32, i64 = ir.IntType(16), ir.IntType(32), ir.IntType(64)
+        f32, f64 = ir.FloatType(), ir.DoubleType()
+        v8h, v8f, v4f, v4d = ir.VectorType(ir.HalfType(), 8), ir.VectorType(f32, 8), ir.VectorType(f32, 4), \
+            ir.VectorType(f64, 4)
+        i8p = ir.IntType(8).as_pointer()
+        mod = builder.module
+        fma = _declare(mod, "llvm.fmuladd.v8f32", ir.FunctionType(v8f, [v8f, v8f, v8f]))
+        prefetch = _declare(mod, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+        s_arr = context.make_array(signature.args[0])(context, builder, args[0])
+        l_arr = context.make_array(signature.args[1])(context, builder, args[1])
+        words = s_arr.data  # i64*
+        light_base = builder.bitcast(l_arr.data, f32.as_pointer())
+        c64 = lambda v: ir.Constant(i64, v)  # noqa: E731
+        zero8 = ir.Constant(v8f, None)
+        zero4d = ir.Constant(v4d, None)
+        # the three value lanes of each record count; lanes 3 and 7 (offsets) are zeroed
+        value_lanes = ir.Constant(ir.VectorType(ir.IntType(1), 8), [1, 1, 1, 0, 1, 1, 1, 0])
+
+        def pair(p, acc, lb):
+            """acc + (two records at word p) · (their light)."""
+            rec = builder.load(builder.bitcast(builder.gep(words, [p]), v8h.as_pointer()), align=8)
+            vals = builder.select(value_lanes, builder.fpext(rec, v8f), zero8)
+            halves = builder.bitcast(builder.gep(words, [p]), i16.as_pointer())
+            lights = []
+            for lane in (3, 7):
+                # an (unordered, i.e. plain) atomic load stays a scalar load (movzwl); a
+                # plain one is folded into extracts from the vector load (2 uops each)
+                off = builder.load_atomic(builder.gep(halves, [c64(lane)]), "unordered", 2)
+                ptr = builder.gep(lb, [builder.shl(builder.zext(off, i64), c64(2))])
+                lights.append(builder.load(builder.bitcast(ptr, v4f.as_pointer()), align=4))
+            x = builder.shuffle_vector(lights[0], lights[1], ir.Constant(ir.VectorType(i32, 8), list(range(8))))
+            return builder.call(fma, [vals, x, acc])
+
+        fn = builder.function
+        entry = builder.block
+        seg_head = fn.append_basic_block("col.seg")
+        chunk_head = fn.append_basic_block("col.chunk")
+        chunk_init = fn.append_basic_block("col.chunk.init")
+        quad_head = fn.append_basic_block("col.quad")
+        quad_body = fn.append_basic_block("col.quad.body")
+        pair_tail = fn.append_basic_block("col.pair")
+        pair_body = fn.append_basic_block("col.pair.body")
+        chunk_done = fn.append_basic_block("col.chunk.done")
+        seg_done = fn.append_basic_block("col.seg.done")
+        done = fn.append_basic_block("col.done")
+        builder.branch(seg_head)
+
+        builder.position_at_end(seg_head)
+        w_phi = builder.phi(i64)
+        tot_seg = builder.phi(v4d)
+        w_phi.add_incoming(args[2], entry)
+        tot_seg.add_incoming(zero4d, entry)
+        head = builder.load(builder.gep(words, [w_phi]), align=8)
+        base = builder.and_(head, c64(0xFFFFFFFF))
+        n = builder.and_(builder.lshr(head, c64(32)), c64(0x7FFFFFFF))
+        more = builder.icmp_unsigned("!=", builder.lshr(head, c64(63)), c64(0))
+        lb = builder.gep(light_base, [builder.shl(base, c64(2))])
+        q0 = builder.add(w_phi, c64(1))
+        q_end = builder.add(q0, n)
+        builder.branch(chunk_head)
+
+        builder.position_at_end(chunk_head)
+        q = builder.phi(i64)
+        tot = builder.phi(v4d)
+        q.add_incoming(q0, seg_head)
+        tot.add_incoming(tot_seg, seg_head)
+        builder.cbranch(builder.icmp_signed("<", q, q_end), chunk_init, seg_done)
+
+        builder.position_at_end(chunk_init)
+        c_lim = builder.add(q, c64(CHUNK))
+        c_end = builder.select(builder.icmp_signed("<", c_lim, q_end), c_lim, q_end)
+        builder.branch(quad_head)
+
+        builder.position_at_end(quad_head)
+        p = builder.phi(i64)
+        acc_a = builder.phi(v8f)
+        acc_b = builder.phi(v8f)
+        p.add_incoming(q, chunk_init)
+        acc_a.add_incoming(zero8, chunk_init)
+        acc_b.add_incoming(zero8, chunk_init)
+        builder.cbranch(builder.icmp_signed("<=", builder.add(p, c64(4)), c_end), quad_body, pair_tail)
+
+        builder.position_at_end(quad_body)
+        # a hint (never faults, also past the stream's end): the stream _PREFETCH_WORDS ahead
+        ahead = builder.bitcast(builder.gep(words, [builder.add(p, c64(_PREFETCH_WORDS))]), i8p)
+        builder.call(prefetch, [ahead, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        new_a = pair(p, acc_a, lb)
+        new_b = pair(builder.add(p, c64(2)), acc_b, lb)
+        p.add_incoming(builder.add(p, c64(4)), quad_body)
+        acc_a.add_incoming(new_a, quad_body)
+        acc_b.add_incoming(new_b, quad_body)
+        builder.branch(quad_head)
+
+        builder.position_at_end(pair_tail)
+        builder.cbranch(builder.icmp_signed("<", p, c_end), pair_body, chunk_done)
+
+        builder.position_at_end(pair_body)
+        last_a = pair(p, acc_a, lb)
+        builder.branch(chunk_done)
+
+        builder.position_at_end(chunk_done)
+        fin_a = builder.phi(v8f)
+        fin_a.add_incoming(acc_a, pair_tail)
+        fin_a.add_incoming(last_a, pair_body)
+        s8 = builder.fadd(fin_a, acc_b)
+        lo = builder.shuffle_vector(s8, s8, ir.Constant(ir.VectorType(i32, 4), [0, 1, 2, 3]))
+        hi = builder.shuffle_vector(s8, s8, ir.Constant(ir.VectorType(i32, 4), [4, 5, 6, 7]))
+        new_tot = builder.fadd(tot, builder.fpext(builder.fadd(lo, hi), v4d))
+        q.add_incoming(c_end, chunk_done)
+        tot.add_incoming(new_tot, chunk_done)
+        builder.branch(chunk_head)
+
+        builder.position_at_end(seg_done)
+        w_phi.add_incoming(q_end, seg_done)
+        tot_seg.add_incoming(tot, seg_done)
+        builder.cbranch(more, seg_head, done)
+
+        builder.position_at_end(done)
+        out = context.get_constant_undef(signature.return_type)
+        for k in range(4):
+            out = builder.insert_value(out, builder.extract_element(tot, ir.Constant(i32, k)), k)
+        return out
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _packed_dual(offsets, stream, light4, out, j0, scale):  # pragma: no cover - compiled
+    nc = out.shape[1]
+    for k in range(out.shape[0]):
+        s = _column_dot(stream, light4, offsets[j0 + k])
+        # constant tuple indices: a loop over c would index the tuple through a jump table
+        out[k, 0] += scale * s[0]
+        if nc > 1:
+            out[k, 1] += scale * s[1]
+        if nc > 2:
+            out[k, 2] += scale * s[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
+    n_cols = t_ptr.shape[0] - 1
+    offsets = np.empty(n_cols + 1, np.int64)
+    offsets[0] = 0
+    for j in range(n_cols):
+        p, e = t_ptr[j], t_ptr[j + 1]
+        w = 1 if p == e else 0
+        while p < e:
+            base = np.int64(t_idx[p])
+            q = p + 1
+            while q < e and np.int64(t_idx[q]) - base <= MAX_OFFSET:
+                q += 1
+            n = q - p
+            w += 1 + n + (n & 1)
+            p = q
+        offsets[j + 1] = offsets[j] + w
+    return offsets
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill(t_ptr, t_idx, t_bits, offsets, stream):  # pragma: no cover - compiled
+    n_cols = t_ptr.shape[0] - 1
+    nc = t_bits.shape[1]
+    for j in range(n_cols):
+        p, e = t_ptr[j], t_ptr[j + 1]
+        w = offsets[j]
+        if p == e:
+            stream[w] = np.uint64(0)
+            continue
+        while p < e:
+            base = np.int64(t_idx[p])
+            q = p + 1
+            while q < e and np.int64(t_idx[q]) - base <= MAX_OFFSET:
+                q += 1
+            n = q - p
+            n_rec = n + (n & 1)
+            head = np.uint64(base) | (np.uint64(n_rec) << np.uint64(32))
+            if q < e:
+                head |= np.uint64(1) << np.uint64(63)
+            stream[w] = head
+            for r in range(n):
+                word = np.uint64(np.int64(t_idx[p + r]) - base) << np.uint64(48)
+                for c in range(nc):
+                    word |= np.uint64(t_bits[p + r, c]) << np.uint64(16 * c)
+                stream[w + 1 + r] = word
+            if n & 1:
+                stream[w + 1 + n] = np.uint64(0)
+            w += 1 + n_rec
+            p = q
+
+
+@dataclass(frozen=True)
+class PackedColumns:
+    """One view-level's transpose as a packed stream (see the module docstring).
+
+    offsets : (n_cols + 1,) int64, the word where each column starts (and the end)
+    stream : (offsets[-1],) uint64
+    channels : C ≤ 3
+    n_camera : camera pixels (the light's length)
+    """
+
+    offsets: np.ndarray
+    stream: np.ndarray
+    channels: int
+    n_camera: int
+
+    light_dtype = np.float32
+
+    @property
+    def n_cols(self) -> int:
+        return self.offsets.shape[0] - 1
+
+    @property
+    def work(self) -> np.ndarray:
+        """(n_cols + 1,) cumulative cost of the columns (words read), for planning."""
+        return self.offsets
+
+    @property
+    def nbytes(self) -> int:
+        return self.offsets.nbytes + self.stream.nbytes
+
+    def light(self, y: np.ndarray) -> tuple[np.ndarray, float]:
+        """(n_camera, C) float64 light → ((n_camera, 4) float32 for :meth:`dual_into`, factor).
+
+        The light is divided by a power of two ``factor`` near its largest magnitude
+        (exact), so float32 neither overflows nor flushes it; pass ``scale · factor``.
+        """
+        y = np.asarray(y, np.float64)
+        peak = float(np.max(np.abs(y))) if y.size else 0.0
+        factor = 2.0 ** math.frexp(peak)[1] if peak > 0 and math.isfinite(peak) else 1.0
+        return pad4(y, 1.0 / factor, dtype=np.float32), factor
+
+    def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:
+        """``out[j - j0] += scale · Σ_i T[i, j] · light[i]`` for columns ``[j0, j1)``.
+
+        light4 : the array of :meth:`light` (its factor goes into ``scale``);
+        out : (j1 - j0, C) float64, C-contiguous.
+        """
+        if not 0 <= j0 <= j1 <= self.n_cols:
+            raise ShapeError(f"columns {(j0, j1)} outside [0, {self.n_cols}]")
+        if light4.dtype != np.float32 or light4.shape != (self.n_camera, 4) or not light4.flags.c_contiguous:
+            raise ShapeError(f"light must be C-contiguous float32 {(self.n_camera, 4)}, got "
+                             f"{light4.dtype} {light4.shape}")
+        if out.dtype != np.float64 or out.shape != (j1 - j0, self.channels) or not out.flags.c_contiguous:
+            raise ShapeError(f"out must be C-contiguous float64 {(j1 - j0, self.channels)}, got "
+                             f"{out.dtype} {out.shape}")
+        _packed_dual(self.offsets, self.stream, light4, out, int(j0), float(scale))
+
+
+def pack_columns(t_ptr: np.ndarray, t_idx: np.ndarray, t_val: np.ndarray, n_camera: int) -> PackedColumns:
+    """The transposed CSR of :func:`~reflectance6d.relight_gather.transpose` → packed.
+
+    t_ptr (n_cols + 1,) int64; t_idx (nnz,) uint32 camera pixels < n_camera, ascending
+    within each column; t_val (nnz, C ≤ 3) float16.
+    """
+    if not packable(t_val):
+        raise ShapeError(f"only float16 values with 1..{_CHANNELS} channels pack, got {t_val.dtype} {t_val.shape}")
+    if t_idx.dtype != np.uint32 or t_idx.shape != (t_val.shape[0],) or t_ptr.dtype != np.int64:
+        raise ShapeError("expected int64 t_ptr, uint32 t_idx matching the values")
+    if t_idx.size and int(t_idx.max()) >= n_camera:
+        raise ShapeError(f"camera pixel {int(t_idx.max())} outside {n_camera}")
+    offsets = _count_words(t_ptr, t_idx)
+    stream = np.empty(int(offsets[-1]), np.uint64)
+    _fill(t_ptr, t_idx, np.ascontiguousarray(t_val).view(np.uint16), offsets, stream)
+    return PackedColumns(offsets, stream, int(t_val.shape[1]), int(n_camera))
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the packing and product kernels."""
+    for c in (1, 3):
+        pc = pack_columns(np.array([0, 1], np.int64), np.zeros(1, np.uint32), np.ones((1, c), np.float16), 1)
+        x, _ = pc.light(np.ones((1, c)))
+        pc.dual_into(x, np.zeros((1, c)), 0, 1)
+

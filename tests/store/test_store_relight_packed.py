@@ -1,0 +1,200 @@
+"""Packed columns (float16 transports, 8 bytes per entry): format, products, hard cases."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from reflectance6d import relight
+from reflectance6d.errors import ShapeError
+from reflectance6d.relight_gather import TransposedColumns, transpose
+from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, PackedColumns, pack_columns, packable
+from reflectance6d.relight_tasks import MemorySource
+from reflectance6d.store import FieldStore, ViewKey
+
+PROJECTOR = (24, 40)
+
+
+def _packed(indptr, indices, values, n_cols):
+    n = indptr.shape[0] - 1
+    return pack_columns(*transpose(indptr, indices, values, n_cols), n), TransposedColumns.of(
+        indptr, indices, values, n_cols, n)
+
+
+def _random_csr(n, m, density, channels, seed):
+    rng = np.random.default_rng(seed)
+    mat = sp.random(n, m, density=density, random_state=seed, format="csr")
+    # magnitudes over 10 decades, both signs: float16 keeps them to 11 bits
+    mag = 10.0 ** rng.uniform(-5, 4, (mat.nnz, channels))
+    values = (mag * rng.choice([-1, 1], mag.shape)).astype(np.float16)
+    return mat.indptr.astype(np.int64), mat.indices.astype(np.uint32), values
+
+
+def _reference(indptr, indices, values, y, m):
+    """(Tᵀ y, |T|ᵀ |y|) in float64 from scipy, per channel."""
+    n = indptr.shape[0] - 1
+    ref, mag = [], []
+    for c in range(values.shape[1]):
+        t = sp.csr_matrix((values[:, c].astype(np.float64), indices, indptr), shape=(n, m))
+        ref.append(t.T @ y[:, c])
+        mag.append(abs(t).T @ np.abs(y[:, c]))
+    return np.stack(ref, 1), np.stack(mag, 1)
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3])
+def test_packed_dual_is_within_float32_rounding_of_the_float64_product(channels):
+    n, m = 300, 57
+    indptr, indices, values = _random_csr(n, m, 0.2, channels, seed=channels)
+    pc, tc = _packed(indptr, indices, values, m)
+    rng = np.random.default_rng(4)
+    y = rng.uniform(-2, 2, (n, channels))
+    ref, mag = _reference(indptr, indices, values, y, m)
+    x, factor = pc.light(y)
+    out = np.full((m, channels), 0.5)  # accumulates into what is there
+    pc.dual_into(x, out, 0, m, scale=-0.25 * factor)
+    # float32 products and ≤ CHUNK-term float32 sums: a few ulps of Σ|T||y|
+    assert np.all(np.abs(out - (0.5 - 0.25 * ref)) <= 1e-6 * 0.25 * mag + 1e-300)
+    # and the float64 gather (the reference path) agrees to float64 rounding
+    x64, f64 = tc.light(y)
+    out64 = np.zeros((m, channels))
+    tc.dual_into(x64, out64, 0, m, scale=f64)
+    assert np.all(np.abs(out64 - ref) <= 1e-13 * mag)
+    # a column range alone gives the same values as in the full product
+    part = np.zeros((20, channels))
+    pc.dual_into(x, part, 17, 37, scale=factor)
+    full = np.zeros((m, channels))
+    pc.dual_into(x, full, 0, m, scale=factor)
+    np.testing.assert_array_equal(part, full[17:37])
+
+
+def test_stream_format_headers_records_and_padding():
+    # 3 camera pixels × 4 columns: column 0 empty, 1 has pixels 0 and 2, 2 has pixel 1,
+    # 3 has all three
+    dense = np.zeros((3, 4, 3))
+    dense[0, 1] = (1.0, 2.0, 3.0)
+    dense[2, 1] = (-0.5, 0.25, 4.0)
+    dense[1, 2] = (8.0, 0.0, -1.0)
+    dense[:, 3] = ((1.0, 1.0, 1.0), (2.0, 2.0, 2.0), (3.0, 3.0, 3.0))
+    mat = sp.csr_matrix(np.abs(dense).sum(2))
+    indptr, indices = mat.indptr.astype(np.int64), mat.indices.astype(np.uint32)
+    values = dense[np.repeat(np.arange(3), np.diff(indptr)), indices].astype(np.float16)
+    pc, _ = _packed(indptr, indices, values, 4)
+
+    def rec(v, off):
+        bits = np.asarray(v, np.float16).view(np.uint16).astype(np.uint64)
+        return int(bits[0] | bits[1] << 16 | bits[2] << 32 | np.uint64(off) << 48)
+
+    def head(base, n, more=0):
+        return base | n << 32 | more << 63
+
+    expected = [head(0, 0),                                                           # column 0
+                head(0, 2), rec(dense[0, 1], 0), rec(dense[2, 1], 2),                # column 1
+                head(1, 2), rec(dense[1, 2], 0), 0,                                  # column 2, padded
+                head(0, 4), rec(dense[0, 3], 0), rec(dense[1, 3], 1), rec(dense[2, 3], 2), 0]
+    assert pc.stream.tolist() == expected
+    assert pc.offsets.tolist() == [0, 1, 4, 7, 12]
+    assert pc.nbytes == 12 * 8 + 5 * 8
+
+
+def test_wide_columns_take_several_segments_and_stay_exact():
+    n = 200_000
+    rows = np.array([0, MAX_OFFSET, MAX_OFFSET + 1, 140_000, n - 1])  # spans of 65535 and more
+    indptr = np.zeros(n + 1, np.int64)
+    indptr[rows + 1] = 1
+    indptr = np.cumsum(indptr)
+    indices = np.zeros(rows.size, np.uint32)  # all in column 0
+    values = np.arange(1, 16, dtype=np.float16).reshape(5, 3)
+    pc, _ = _packed(indptr, indices, values, 2)
+    heads = [int(pc.stream[0])]
+    w = 0
+    while heads[-1] >> 63:
+        w += 1 + ((heads[-1] >> 32) & 0x7FFFFFFF)
+        heads.append(int(pc.stream[w]))
+    # [0, 65535], [65536] (140000 is 74464 past it), [140000, 199999]
+    assert [(h & 0xFFFFFFFF, (h >> 32) & 0x7FFFFFFF) for h in heads] == [(0, 2), (MAX_OFFSET + 1, 2), (140_000, 2)]
+    y = np.random.default_rng(0).uniform(0, 1, (n, 3))
+    x, factor = pc.light(y)
+    out = np.zeros((2, 3))
+    pc.dual_into(x, out, 0, 2, scale=factor)
+    ref = (values.astype(np.float64) * y[rows]).sum(0)
+    np.testing.assert_allclose(out[0], ref, rtol=1e-6)
+    assert np.all(out[1] == 0)
+
+
+def test_long_columns_are_summed_in_float32_only_in_short_chunks():
+    """One big term then 4999 ones: a float32 running sum would drop every one that
+    lands in the big term's accumulator lane group (~1250); chunks of CHUNK entries
+    summed into float64 lose at most the ones of the first chunk's group (CHUNK / 4 = 16)."""
+    n = 5000
+    indptr = np.arange(n + 1, dtype=np.int64)
+    indices = np.zeros(n, np.uint32)
+    values = np.ones((n, 1), np.float16)
+    y = np.ones((n, 1))
+    y[0] = 2.0**24
+    pc, _ = _packed(indptr, indices, values, 1)
+    x, factor = pc.light(y)
+    out = np.zeros((1, 1))
+    pc.dual_into(x, out, 0, 1, scale=factor)
+    exact = 2.0**24 + (n - 1)
+    assert CHUNK == 64 and abs(out[0, 0] - exact) <= 16
+
+
+@pytest.mark.parametrize("magnitude", [1e-200, 1e200])
+def test_lights_beyond_float32_range_are_rescaled_not_overflowed(magnitude):
+    indptr, indices, values = _random_csr(80, 30, 0.3, 3, seed=5)
+    pc, _ = _packed(indptr, indices, values, 30)
+    y = np.random.default_rng(6).uniform(0, 1, (80, 3)) * magnitude
+    ref, mag = _reference(indptr, indices, values, y, 30)
+    x, factor = pc.light(y)
+    assert np.all(np.isfinite(x)) and np.abs(x).max() <= 1.0
+    out = np.zeros((30, 3))
+    pc.dual_into(x, out, 0, 30, scale=factor)
+    assert np.all(np.abs(out - ref) <= 1e-6 * mag)
+
+
+def test_packing_and_products_reject_bad_input():
+    indptr, indices, values = _random_csr(10, 8, 0.4, 3, seed=7)
+    t = transpose(indptr, indices, values, 8)
+    assert packable(values) and not packable(values.astype(np.float32))
+    assert not packable(np.zeros((3, 4), np.float16))
+    with pytest.raises(ShapeError, match="float16"):
+        pack_columns(t[0], t[1], t[2].astype(np.float32), 10)
+    with pytest.raises(ShapeError, match="outside"):
+        pack_columns(*t, 5)
+    pc = pack_columns(*t, 10)
+    x, _ = pc.light(np.ones((10, 3)))
+    with pytest.raises(ShapeError, match="light"):
+        pc.dual_into(x[:5], np.zeros((8, 3)), 0, 8)
+    with pytest.raises(ShapeError, match="light"):
+        pc.dual_into(x.astype(np.float64), np.zeros((8, 3)), 0, 8)
+    with pytest.raises(ShapeError, match="out"):
+        pc.dual_into(x, np.zeros((8, 2)), 0, 8)
+    with pytest.raises(ShapeError, match="columns"):
+        pc.dual_into(x, np.zeros((9, 3)), 0, 9)
+
+
+def test_float16_field_in_memory_packs_and_relights_like_the_store(tmp_path, views):
+    """A float16 field loaded with its transposes holds them packed (8 B per entry plus
+    one header per column and segment); its dual by columns equals the rows product on
+    the store within float32 rounding of the float16 values."""
+    s = FieldStore.create(tmp_path / "h.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
+    s.write_position(0, views[:2])
+    s.write_position(1, views[2:4])
+    mem = MemorySource.from_store(s)
+    csr_bytes = mem.nbytes
+    mem.build_transposed()
+    forms = [mem.columns(k, l) for k in mem.keys() for l in range(2)]
+    assert all(isinstance(f, PackedColumns) for f in forms)
+    nnz = sum(lv.matrix.nnz for v in views[:4] for lv in v.levels)
+    words = sum(f.stream.size for f in forms)
+    n_cols = sum(f.n_cols for f in forms)
+    assert nnz + n_cols <= words <= 1.5 * nnz + n_cols  # records, headers, ≤ 1 pad per segment
+    assert mem.nbytes - csr_bytes == sum(f.nbytes for f in forms)
+    rng = np.random.default_rng(8)
+    lights = {k: rng.uniform(0, 1, views[0].camera_shape + (3,)) for k in mem.keys()}
+    by_rows = relight.dual(s, lights, upsample="box")
+    for ex in ("serial", "threads:2"):
+        by_cols = relight.dual(mem, lights, upsample="box", product="columns", executor=ex)
+        assert np.abs(by_cols - by_rows).max() <= 1e-6 * np.abs(by_rows).max()
+    assert relight._use_columns(mem, relight.normalise_lights(mem, lights),
+                                relight._active_row_blocks(mem, relight.normalise_lights(mem, lights)))
+    assert ViewKey(1, 1) in mem.keys()
