@@ -46,6 +46,7 @@ import numpy as np
 
 from .errors import ConfigError, ShapeError, StoreError
 from .executors import executor_workers, open_executor, run_tasks
+from .relight_kernels import nonzero_blocks
 from .relight_tasks import (MemorySource, StoreSource, as_source, column_lights, dual_columns_task, dual_task, grid_id,
                             plan_column_tasks, plan_tasks, primal_task)
 from .store_layout import ViewKey, parse_key
@@ -158,7 +159,7 @@ def dual(
     if product == "columns" and (not isinstance(source, MemorySource) or source.channels > 4):
         raise ConfigError("product='columns' needs an in-memory field (MemorySource) with at most 4 channels")
     if product == "columns" or (product == "auto" and _use_columns(source, y, active)):
-        totals = _dual_by_columns(source, y, executor, progress, grids)
+        totals = _dual_by_columns(source, y, executor, progress, grids, out.reshape(-1, source.channels))
     else:
         totals = _dual_by_rows(source, y, active, executor, progress, grids)
     for gid, t in totals.items():
@@ -176,9 +177,8 @@ def _active_row_blocks(source, y) -> dict[ViewKey, np.ndarray]:
     active = {}
     for key, yk in y.items():
         v = source.view(key)
-        rows = v.camera_shape[1] * rb
-        n_rb = math.ceil(v.camera_shape[0] / rb)
-        active[key] = np.array([np.count_nonzero(yk[i * rows : (i + 1) * rows]) > 0 for i in range(n_rb)], bool)
+        active[key] = nonzero_blocks(yk, v.camera_shape[1] * rb * yk.shape[1])
+        assert active[key].shape == (math.ceil(v.camera_shape[0] / rb),)
     return active
 
 
@@ -200,18 +200,23 @@ def _use_columns(source, y, active) -> bool:
     return total > 0 and 2 * lit >= total
 
 
-def _dual_by_columns(source, y, executor, progress, grids) -> dict[str, np.ndarray]:
+def _dual_by_columns(source, y, executor, progress, grids, out_pixels) -> dict[str, np.ndarray]:
+    """Block totals per coarse grid; the pixel grid's ranges go straight into
+    ``out_pixels`` ((Hp·Wp, C), the tasks' ranges are disjoint)."""
     keys = sorted(y)
     for key in keys:
         for lv in source.view(key).levels:
             grids[grid_id(lv.grid)] = lv.grid
-    lights = column_lights(source, {key: y[key] for key in keys})
     with open_executor(executor, preload=_PRELOAD) as ex:
-        tasks = plan_column_tasks(source, keys, executor_workers(ex))
+        lights = column_lights(source, {key: y[key] for key in keys}, executor=ex)
+        tasks = source.column_plan(keys, executor_workers(ex))
         results = run_tasks(ex, dual_columns_task, [(source, gid, j0, j1, pairs, lights) for gid, j0, j1, pairs in tasks],
                             label="relight dual", progress=progress)
     totals: dict[str, np.ndarray] = {}
     for gid, j0, part in results:
+        if grids[gid].is_pixels:
+            out_pixels[j0 : j0 + part.shape[0]] += part
+            continue
         t = totals.get(gid)
         if t is None:
             t = totals[gid] = np.zeros((grids[gid].n_blocks, source.channels))

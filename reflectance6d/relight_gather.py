@@ -36,7 +36,7 @@ from .errors import ShapeError
 from .relight_kernels import _order as visit_order
 from .relight_kernels import kernel_values
 
-__all__ = ["gather_rows_into", "transpose", "pad4", "TransposedColumns", "warm_up"]
+__all__ = ["gather_rows_into", "transpose", "pad4", "aligned4", "TransposedColumns", "warm_up"]
 
 _LANES = 4
 _PREFETCH = 128  # entries
@@ -169,19 +169,24 @@ def _gather_rows(indptr, indices, values, x4, out, r0, order, scale):  # pragma:
             out[o, 3] += scale * s[3]
 
 
+def aligned4(n: int, dtype=np.float64) -> np.ndarray:
+    """An uninitialised C-contiguous (n, 4) float64/float32 array whose rows are aligned
+    to their size (32 or 16 bytes: a 4-lane load never splits a cache line)."""
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise ShapeError(f"4-lane arrays are float64 or float32, not {dtype}")
+    raw = np.empty(int(n) * _LANES + _LANES, dtype)
+    off = (-(raw.ctypes.data // dtype.itemsize)) % _LANES
+    return raw[off : off + int(n) * _LANES].reshape(int(n), _LANES)
+
+
 def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64) -> np.ndarray:
     """(n, C ≤ 4) → C-contiguous (n, 4) ``x · scale`` in ``dtype`` (float64 or float32),
-    lanes ≥ C zero, rows aligned to their size (32 or 16 bytes)."""
+    lanes ≥ C zero, rows aligned (:func:`aligned4`)."""
     x = np.asarray(x)
     if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
         raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
-    dtype = np.dtype(dtype)
-    if dtype not in (np.float64, np.float32):
-        raise ShapeError(f"pad4 makes float64 or float32, not {dtype}")
-    n = x.shape[0]
-    raw = np.empty(n * _LANES + _LANES, dtype)
-    off = (-(raw.ctypes.data // dtype.itemsize)) % _LANES
-    out = raw[off : off + n * _LANES].reshape(n, _LANES)
+    out = aligned4(x.shape[0], dtype)
     out[:, x.shape[1]:] = 0.0
     np.multiply(x, scale, out=out[:, : x.shape[1]], casting="same_kind")
     return out
@@ -296,7 +301,8 @@ class TransposedColumns:
     def nbytes(self) -> int:
         return self.indptr.nbytes + self.indices.nbytes + self.values.nbytes
 
-    def light(self, y: np.ndarray) -> tuple[np.ndarray, float]:
+    @staticmethod
+    def light(y: np.ndarray) -> tuple[np.ndarray, float]:
         """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1)."""
         return pad4(y), 1.0
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["rmatvec_into", "matvec", "tile_order", "F16_TABLE", "kernel_values", "warm_up"]
+__all__ = ["rmatvec_into", "matvec", "tile_order", "nonzero_blocks", "F16_TABLE", "kernel_values", "warm_up"]
 
 
 def _f16_table() -> np.ndarray:
@@ -265,6 +265,27 @@ def matvec(indptr, indices, data, x, *, order=None) -> np.ndarray:
         _matvec_f16(indptr, indices, data, F16_TABLE, x, out, order)
     else:
         _matvec_f(indptr, indices, data, _NO_TABLE, x, out, order)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _nonzero_blocks(flat, block, out):  # pragma: no cover - compiled
+    n = flat.shape[0]
+    for b in range(out.shape[0]):
+        for i in range(b * block, min((b + 1) * block, n)):
+            if flat[i] != 0.0:
+                out[b] = True
+                break
+
+
+def nonzero_blocks(values: np.ndarray, block: int) -> np.ndarray:
+    """(ceil(len / block),) bool: which consecutive runs of ``block`` items of the
+    flattened array hold a non-zero (each run's scan stops at its first one)."""
+    flat = np.ascontiguousarray(values).reshape(-1)
+    if block < 1:
+        raise ShapeError(f"block={block} must be positive")
+    out = np.zeros(-(-flat.shape[0] // block), bool)
+    _nonzero_blocks(flat, int(block), out)
     return out
 
 

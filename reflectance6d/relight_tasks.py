@@ -135,6 +135,7 @@ class MemorySource:
         self.row_block = int(row_block)
         self._meta = {}
         self._columns: dict[tuple[ViewKey, int], PackedColumns | TransposedColumns] = {}
+        self._column_plans: dict[tuple, list] = {}
         for key, levels in views.items():
             hc, wc = camera_shapes[key]
             n = hc * wc
@@ -237,6 +238,14 @@ class MemorySource:
                 c = TransposedColumns.of(indptr, indices, values, grid.n_blocks, n_camera)
             self._columns[k] = c
         return c
+
+    def column_plan(self, keys, n_tasks: int) -> list[tuple[str, int, int, list[tuple]]]:
+        """:func:`plan_column_tasks` for these views, cached (the column forms never change)."""
+        k = (tuple(parse_key(key) for key in keys), int(n_tasks))
+        plan = self._column_plans.get(k)
+        if plan is None:
+            plan = self._column_plans[k] = plan_column_tasks(self, list(k[0]), k[1])
+        return plan
 
     def has_transposed(self, key, level: int) -> bool:
         return (parse_key(key), int(level)) in self._columns
@@ -372,18 +381,20 @@ def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs:
     return gid, j0, out
 
 
-def column_lights(source: "MemorySource", y: Mapping) -> dict:
-    """The lights the column forms of the lit views read: ``(key, form type) → (array, factor)``."""
-    lights = {}
+def column_lights(source: "MemorySource", y: Mapping, *, executor=None) -> dict:
+    """The lights the column forms of the lit views read: ``(key, form type) → (array,
+    factor)``, prepared as one task per view and form type on ``executor`` (default here)."""
+    todo = []
     for key, yk in y.items():
         if yk.shape[0] != source.view(key).n_camera:
             raise ShapeError(f"light of view {key} has {yk.shape[0]} pixels, the view {source.view(key).n_camera}")
-        for level in range(len(source.view(key).levels)):
-            form = source.columns(key, level)
-            k = (key, type(form).__name__)
-            if k not in lights:
-                lights[k] = form.light(yk)
-    return lights
+        kinds = {type(source.columns(key, level)) for level in range(len(source.view(key).levels))}
+        todo += [(key, kind) for kind in sorted(kinds, key=lambda k: k.__name__)]
+    if executor is None:
+        results = [kind.light(y[key]) for key, kind in todo]
+    else:
+        results = [f.result() for f in [executor.submit(kind.light, y[key]) for key, kind in todo]]
+    return {(key, kind.__name__): r for (key, kind), r in zip(todo, results)}
 
 
 def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:

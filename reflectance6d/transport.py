@@ -529,6 +529,10 @@ def as_pattern(pattern: np.ndarray, shape: tuple[int, int], *, name: str = "patt
     if not np.issubdtype(p.dtype, np.number) or np.issubdtype(p.dtype, np.complexfloating):
         raise ShapeError(f"{name} has dtype {p.dtype}, expected a real number type")
     p = p.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(p)):
+    # a finite sum implies finite entries (a NaN or inf makes the sum NaN or inf); only
+    # when it is not (NaN/inf inside, or a sum that overflows) are the entries checked
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.sum(p)
+    if not np.isfinite(total) and not np.all(np.isfinite(p)):
         raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(p)))} NaN or infinite values")
     return p
