@@ -40,7 +40,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import aligned4
+from .relight_gather import _declare, aligned4
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -53,13 +53,6 @@ _CHANNELS = 3
 def packable(values: np.ndarray) -> bool:
     """Whether a level's (nnz, C) values can be packed: float16 with C ≤ 3."""
     return values.dtype == np.float16 and values.ndim == 2 and 1 <= values.shape[1] <= _CHANNELS
-
-
-def _declare(module, name: str, fnty):
-    try:
-        return module.get_global(name)
-    except KeyError:
-        return ir.Function(module, fnty, name)
 
 
 @intrinsic
@@ -219,6 +212,16 @@ def _fill_light(y, inv, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _segment_end(t_idx, p, e):  # pragma: no cover - compiled
+    """First entry after p (< e) whose camera pixel is more than MAX_OFFSET past p's."""
+    base = np.int64(t_idx[p])
+    q = p + 1
+    while q < e and np.int64(t_idx[q]) - base <= MAX_OFFSET:
+        q += 1
+    return q
+
+
+@numba.njit(cache=True, nogil=True)
 def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
     n_cols = t_ptr.shape[0] - 1
     offsets = np.empty(n_cols + 1, np.int64)
@@ -227,10 +230,7 @@ def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
         p, e = t_ptr[j], t_ptr[j + 1]
         w = 1 if p == e else 0
         while p < e:
-            base = np.int64(t_idx[p])
-            q = p + 1
-            while q < e and np.int64(t_idx[q]) - base <= MAX_OFFSET:
-                q += 1
+            q = _segment_end(t_idx, p, e)
             n = q - p
             w += 1 + n + (n & 1)
             p = q
@@ -250,9 +250,7 @@ def _fill(t_ptr, t_idx, t_bits, offsets, stream):  # pragma: no cover - compiled
             continue
         while p < e:
             base = np.int64(t_idx[p])
-            q = p + 1
-            while q < e and np.int64(t_idx[q]) - base <= MAX_OFFSET:
-                q += 1
+            q = _segment_end(t_idx, p, e)
             n = q - p
             n_rec = n + (n & 1)
             head = np.uint64(base) | (np.uint64(n_rec) << np.uint64(32))
