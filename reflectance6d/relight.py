@@ -48,7 +48,7 @@ from .errors import ConfigError, ShapeError, StoreError
 from .executors import executor_workers, open_executor, run_tasks
 from .relight_kernels import nonzero_blocks
 from .relight_tasks import (MemorySource, StoreSource, as_source, column_lights, dual_columns_task, dual_task, grid_id,
-                            plan_column_tasks, plan_tasks, primal_task)
+                            plan_tasks, primal_task)
 from .store_layout import ViewKey, parse_key
 from .transport import as_pattern
 
@@ -178,8 +178,7 @@ def _active_row_blocks(source, y) -> dict[ViewKey, np.ndarray]:
     active = {}
     for key, yk in y.items():
         v = source.view(key)
-        active[key] = nonzero_blocks(yk, v.camera_shape[1] * rb * yk.shape[1])
-        assert active[key].shape == (math.ceil(v.camera_shape[0] / rb),)
+        active[key] = nonzero_blocks(yk, v.camera_shape[1] * rb * yk.shape[1])  # ceil(Hc / rb) blocks
     return active
 
 

@@ -223,11 +223,16 @@ def _segment_end(t_idx, p, e):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
+    """(offsets, first column whose camera pixels are not strictly ascending, or -1)."""
     n_cols = t_ptr.shape[0] - 1
     offsets = np.empty(n_cols + 1, np.int64)
     offsets[0] = 0
+    unsorted = -1
     for j in range(n_cols):
         p, e = t_ptr[j], t_ptr[j + 1]
+        for q in range(p + 1, e):
+            if t_idx[q] <= t_idx[q - 1] and unsorted < 0:
+                unsorted = j
         w = 1 if p == e else 0
         while p < e:
             q = _segment_end(t_idx, p, e)
@@ -235,7 +240,7 @@ def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
             w += 1 + n + (n & 1)
             p = q
         offsets[j + 1] = offsets[j] + w
-    return offsets
+    return offsets, unsorted
 
 
 @numba.njit(cache=True, nogil=True)
@@ -282,8 +287,6 @@ class PackedColumns:
     stream: np.ndarray
     channels: int
     n_camera: int
-
-    light_dtype = np.float32
 
     @property
     def n_cols(self) -> int:
@@ -343,7 +346,9 @@ def pack_columns(t_ptr: np.ndarray, t_idx: np.ndarray, t_val: np.ndarray, n_came
         raise ShapeError("expected int64 t_ptr, uint32 t_idx matching the values")
     if t_idx.size and int(t_idx.max()) >= n_camera:
         raise ShapeError(f"camera pixel {int(t_idx.max())} outside {n_camera}")
-    offsets = _count_words(t_ptr, t_idx)
+    offsets, unsorted = _count_words(t_ptr, t_idx)
+    if unsorted >= 0:
+        raise ShapeError(f"column {unsorted}: camera pixels are not strictly ascending")
     stream = np.empty(int(offsets[-1]), np.uint64)
     _fill(t_ptr, t_idx, np.ascontiguousarray(t_val).view(np.uint16), offsets, stream)
     return PackedColumns(offsets, stream, int(t_val.shape[1]), int(n_camera))

@@ -160,6 +160,11 @@ def test_packing_and_products_reject_bad_input():
         pack_columns(t[0], t[1], t[2].astype(np.float32), 10)
     with pytest.raises(ShapeError, match="outside"):
         pack_columns(*t, 5)
+    j = int(np.argmax(np.diff(t[0]) >= 2))  # a column with two entries or more: swap them
+    idx = t[1].copy()
+    idx[t[0][j]], idx[t[0][j] + 1] = idx[t[0][j] + 1], idx[t[0][j]]
+    with pytest.raises(ShapeError, match=f"column {j}: camera pixels are not strictly ascending"):
+        pack_columns(t[0], idx, t[2], 10)
     pc = pack_columns(*t, 10)
     x, _ = pc.light(np.ones((10, 3)))
     with pytest.raises(ShapeError, match="light"):
