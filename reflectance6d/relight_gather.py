@@ -180,15 +180,23 @@ def aligned4(n: int, dtype=np.float64) -> np.ndarray:
     return raw[off : off + int(n) * _LANES].reshape(int(n), _LANES)
 
 
+@numba.njit(cache=True, nogil=True)
+def _fill4(x, scale, out):  # pragma: no cover - compiled
+    nc = x.shape[1]
+    for i in range(x.shape[0]):
+        for c in range(_LANES):
+            out[i, c] = x[i, c] * scale if c < nc else 0.0
+
+
 def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64) -> np.ndarray:
-    """(n, C ≤ 4) → C-contiguous (n, 4) ``x · scale`` in ``dtype`` (float64 or float32),
-    lanes ≥ C zero, rows aligned (:func:`aligned4`)."""
+    """(n, C ≤ 4) → C-contiguous (n, 4) ``x · scale`` (formed in float64, then rounded
+    to ``dtype``: float64 or float32), lanes ≥ C zero, rows aligned (:func:`aligned4`).
+    One compiled pass (numpy's strided multiply into the 4-lane rows is ~20× slower)."""
     x = np.asarray(x)
     if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
         raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
     out = aligned4(x.shape[0], dtype)
-    out[:, x.shape[1]:] = 0.0
-    np.multiply(x, scale, out=out[:, : x.shape[1]], casting="same_kind")
+    _fill4(np.ascontiguousarray(x, np.float64), float(scale), out)
     return out
 
 

@@ -40,7 +40,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _declare, aligned4
+from .relight_gather import _declare, pad4
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -204,14 +204,6 @@ def _packed_dual(offsets, stream, light4, out, j0, scale):  # pragma: no cover -
 
 
 @numba.njit(cache=True, nogil=True)
-def _fill_light(y, inv, out):  # pragma: no cover - compiled
-    nc = y.shape[1]
-    for i in range(y.shape[0]):
-        for c in range(4):
-            out[i, c] = np.float32(y[i, c] * inv) if c < nc else np.float32(0.0)
-
-
-@numba.njit(cache=True, nogil=True)
 def _segment_end(t_idx, p, e):  # pragma: no cover - compiled
     """First entry after p (< e) whose camera pixel is more than MAX_OFFSET past p's."""
     base = np.int64(t_idx[p])
@@ -308,14 +300,10 @@ class PackedColumns:
         The light is divided by a power of two ``factor`` near its largest magnitude
         (exact), so float32 neither overflows nor flushes it; pass ``scale · factor``.
         """
-        y = np.ascontiguousarray(y, np.float64)
-        if y.ndim != 2 or not 1 <= y.shape[1] <= 4:
-            raise ShapeError(f"expected a (n, C ≤ 4) light, got {y.shape}")
+        y = np.asarray(y, np.float64)
         peak = max(float(y.max()), -float(y.min())) if y.size else 0.0  # numpy's reductions are SIMD
         factor = 2.0 ** math.frexp(peak)[1] if peak > 0 and math.isfinite(peak) else 1.0
-        out = aligned4(y.shape[0], np.float32)
-        _fill_light(y, 1.0 / factor, out)
-        return out, factor
+        return pad4(y, 1.0 / factor, dtype=np.float32), factor
 
     def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:
         """``out[j - j0] += scale · Σ_i T[i, j] · light[i]`` for columns ``[j0, j1)``.
