@@ -153,20 +153,26 @@ def _row_dot4(typingctx, indices, values, x4, p0, p1, nc):  # pragma: no cover -
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
+def _add_lanes(out, o, s, scale):  # pragma: no cover - compiled
+    """out[o, c] += scale · s[c] for c < out.shape[1] ≤ 4; s a 4-tuple. Constant tuple
+    indices: a loop over c would index the tuple through a jump table."""
+    nc = out.shape[1]
+    out[o, 0] += scale * s[0]
+    if nc > 1:
+        out[o, 1] += scale * s[1]
+    if nc > 2:
+        out[o, 2] += scale * s[2]
+    if nc > 3:
+        out[o, 3] += scale * s[3]
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
 def _gather_rows(indptr, indices, values, x4, out, r0, order, scale):  # pragma: no cover - compiled
     nc = out.shape[1]
     for k in range(order.shape[0]):
         o = order[k]
         r = r0 + o
-        s = _row_dot4(indices, values, x4, indptr[r], indptr[r + 1], nc)
-        # constant tuple indices: a loop over c would index the tuple through a jump table
-        out[o, 0] += scale * s[0]
-        if nc > 1:
-            out[o, 1] += scale * s[1]
-        if nc > 2:
-            out[o, 2] += scale * s[2]
-        if nc > 3:
-            out[o, 3] += scale * s[3]
+        _add_lanes(out, o, _row_dot4(indices, values, x4, indptr[r], indptr[r + 1], nc), scale)
 
 
 def aligned4(n: int, dtype=np.float64) -> np.ndarray:

@@ -40,7 +40,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _declare, pad4
+from .relight_gather import _add_lanes, _declare, pad4
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -192,15 +192,8 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def _packed_dual(offsets, stream, light4, out, j0, scale):  # pragma: no cover - compiled
-    nc = out.shape[1]
     for k in range(out.shape[0]):
-        s = _column_dot(stream, light4, offsets[j0 + k])
-        # constant tuple indices: a loop over c would index the tuple through a jump table
-        out[k, 0] += scale * s[0]
-        if nc > 1:
-            out[k, 1] += scale * s[1]
-        if nc > 2:
-            out[k, 2] += scale * s[2]
+        _add_lanes(out, k, _column_dot(stream, light4, offsets[j0 + k]), scale)
 
 
 @numba.njit(cache=True, nogil=True)
