@@ -22,10 +22,10 @@ Prints, for the field store (pcodec, float16 values unless noted):
   pointer and light (8 + 24 B) per camera pixel, the float64 RGB output read and
   written once per position (48 B per projector pixel). ``columns`` (gather over the
   packed transposes, reflectance6d.relight_packed): the packed streams as built (8 B
-  per entry, one 8 B header per column and segment, ≤ 1 pad record per segment) and
-  their column offsets (8 B per projector pixel), the float32 4-lane light (16 B per
-  camera pixel) and the output's read and write per projector pixel and position
-  (48 B);
+  per entry, one 8 B header per column and segment, ≤ 1 pad record per segment; the
+  product walks the headers and reads the column offsets only where a task starts, so
+  they are not counted), the float32 4-lane light (16 B per camera pixel) and the
+  output's read and write per projector pixel and position (48 B);
 - next to each, the time of a read-only pass over the bytes its entries occupy (the
   floor of any product that reads every entry once, at this machine's read
   bandwidth, which is lower than its copy bandwidth counted in both directions).
@@ -186,7 +186,7 @@ def main(argv=None) -> int:
         n_proj = proj[0] * proj[1]
         # bytes each product must move at least once per relight (see the docstring)
         touched_rows = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
-        touched_cols = packed_bytes + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
+        touched_cols = sum(f.stream.nbytes for f in forms) + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
         bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
         csr_entries = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
         streams = [f.stream for f in forms]

@@ -13,7 +13,10 @@ as a single stream of little-endian uint64 words, column after column:
   entries is padded with one zero record.
 
 Every column has at least one header (an empty one: ``n = 0``), so ``offsets[j]`` (the
-word where column ``j`` starts) is all a task needs to start anywhere.
+word where column ``j`` starts) is all a task needs to start anywhere; from there the
+product follows the headers (the last segment of a column ends where the next column
+starts) and reads no more of ``offsets``: one stream, no second one per column. (Reading
+``offsets[j]`` per column cost 6–8 % more time.)
 
 Against the transposed CSR of :mod:`reflectance6d.relight_gather` (4-byte index + 6-byte
 values per entry, two streams) this reads 8 bytes per entry from one stream, and the
@@ -47,6 +50,7 @@ __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX
 CHUNK = 64  # records summed in float32 before the float64 accumulator takes them
 MAX_OFFSET = 0xFFFF  # largest camera-pixel offset from a segment's base
 _PREFETCH_WORDS = 256  # software prefetch distance along the stream (2 KiB)
+_OUT_AHEAD = 64  # write-prefetch distance along the output, in columns
 _CHANNELS = 3
 
 
@@ -57,11 +61,13 @@ def packable(values: np.ndarray) -> bool:
 
 @intrinsic
 def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
-    """(float64 × 4) the dot product of the column starting at word ``w`` of ``stream``
-    with ``light`` ((m, 4) float32, C-contiguous, lane 3 zero), lane c = channel c."""
+    """(float64 × 4, int64) the dot product of the column starting at word ``w`` of
+    ``stream`` with ``light`` ((m, 4) float32, C-contiguous, lane 3 zero), lane c =
+    channel c, and the word where the next column starts (its segments' headers chain
+    to it: no read of ``offsets`` per column)."""
     if stream.dtype != types.uint64 or light.dtype != types.float32:
         return None
-    sig = types.UniTuple(types.float64, 4)(stream, light, w)
+    sig = types.Tuple((types.float64,) * 4 + (types.int64,))(stream, light, w)
 
     def codegen(context, builder, signature, args):
         i16, i32, i64 = ir.IntType(16), ir.IntType(32), ir.IntType(64)
@@ -185,15 +191,38 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         out = context.get_constant_undef(signature.return_type)
         for k in range(4):
             out = builder.insert_value(out, builder.extract_element(tot, ir.Constant(i32, k)), k)
-        return out
+        return builder.insert_value(out, q_end, 4)
+
+    return sig, codegen
+
+
+@intrinsic
+def _prefetch_write(typingctx, arr, i):  # pragma: no cover - compiled
+    """A write hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        prefetch = _declare(builder.module, "llvm.prefetch.p0", fnty)
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        ptr = builder.bitcast(builder.gep(data, [args[1]]), i8p)
+        builder.call(prefetch, [ptr, ir.Constant(i32, 1), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
 
     return sig, codegen
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def _packed_dual(offsets, stream, light4, out, j0, scale):  # pragma: no cover - compiled
+    w = offsets[j0]
+    nc = out.shape[1]
     for k in range(out.shape[0]):
-        _add_lanes(out, k, _column_dot(stream, light4, offsets[j0 + k]), scale)
+        _prefetch_write(out, (k + _OUT_AHEAD) * nc)
+        r = _column_dot(stream, light4, w)
+        _add_lanes(out, k, r, scale)
+        w = r[4]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -66,6 +66,11 @@ def test_packed_dual_is_within_float32_rounding_of_the_float64_product(channels)
     np.testing.assert_array_equal(part, full[17:37])
 
 
+def values_dense(dense):
+    """The dense (pixels, columns, C) values as float16 would store them, in float64."""
+    return dense.astype(np.float16).astype(np.float64)
+
+
 def test_stream_format_headers_records_and_padding():
     # 3 camera pixels × 4 columns: column 0 empty, 1 has pixels 0 and 2, 2 has pixel 1,
     # 3 has all three
@@ -93,6 +98,15 @@ def test_stream_format_headers_records_and_padding():
     assert pc.stream.tolist() == expected
     assert pc.offsets.tolist() == [0, 1, 4, 7, 12]
     assert pc.nbytes == 12 * 8 + 5 * 8
+    # the product walks from column to column through the headers (an empty column and
+    # a padded one on the way), from any first column
+    y = np.array([[1.0, 10.0, 100.0], [2.0, 20.0, 200.0], [3.0, 30.0, 300.0]])
+    x, factor = pc.light(y)
+    ref = np.einsum("ijc,ic->jc", values_dense(dense), y)
+    for j0 in range(4):
+        out = np.zeros((4 - j0, 3))
+        pc.dual_into(x, out, j0, 4, scale=factor)
+        np.testing.assert_array_equal(out, ref[j0:])
 
 
 def test_wide_columns_take_several_segments_and_stay_exact():
