@@ -169,12 +169,12 @@ def main(argv=None) -> int:
         print(f"load as Transport (float32 values): median {np.median(r_times):.2f} s per position")
         t_load, mem = timed(lambda: MemorySource.from_store(store), repeats=1)
         csr_bytes = mem.nbytes
-        print(f"load raw for relighting (float16 kept): {t_load / n_pos:.2f} s per position, "
+        print(f"load raw for relighting (float16 kept, {os.cpu_count()} threads): {t_load / n_pos:.2f} s per position, "
               f"{csr_bytes / 1e9:.2f} GB in memory")
         t_tr, _ = timed(lambda: mem.build_transposed(), repeats=1)
         forms = [mem.columns(k, li) for k in mem.keys() for li in range(len(mem.view(k).levels))]
         packed_bytes = sum(f.nbytes for f in forms)
-        print(f"packed transposes for the gathering dual: {t_tr / n_pos:.2f} s per position, "
+        print(f"packed transposes for the gathering dual ({os.cpu_count()} threads): {t_tr / n_pos:.2f} s per position, "
               f"+{(mem.nbytes - csr_bytes) / 1e9:.2f} GB ({packed_bytes / sum(nnz):.2f} B per entry)")
         del views, bases
 

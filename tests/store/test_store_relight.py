@@ -169,3 +169,26 @@ def test_bad_lights_are_rejected_before_any_work(stored, views):
         relight.primal(stored, np.ones((3, 3)))
     with pytest.raises(ConfigError, match="executor"):
         relight.dual(stored, {(0, 0): 1.0}, executor="gpu")
+
+
+def test_loading_and_transposing_on_threads_gives_the_same_arrays(stored, views):
+    """from_store reads views on worker threads (and builds the transposes there): the
+    arrays are those of a one-thread load, in the same order; bad worker counts and
+    failures in a worker surface as errors."""
+    one = MemorySource.from_store(stored, workers=1, transposed=True)
+    many = MemorySource.from_store(stored, workers=3, transposed=True)
+    assert many.keys() == one.keys() == stored.keys()
+    for key in one.keys():
+        for a_lv, b_lv in zip(one._views[key], many._views[key], strict=True):
+            for a, b in zip(a_lv[1:4], b_lv[1:4], strict=True):
+                np.testing.assert_array_equal(a, b)
+            assert a_lv[4] == b_lv[4]
+        for level in range(len(one._views[key])):
+            assert many.has_transposed(key, level)
+            ta, tb = one.columns(key, level), many.columns(key, level)
+            np.testing.assert_array_equal(ta.indptr, tb.indptr)
+            np.testing.assert_array_equal(ta.values, tb.values)
+    with pytest.raises(ConfigError, match="workers=0"):
+        MemorySource.from_store(stored, workers=0)
+    with pytest.raises(StoreError, match="position 7"):
+        MemorySource.from_store(stored, keys=[(0, 0), (7, 0), (1, 0)], workers=2)
