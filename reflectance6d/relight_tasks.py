@@ -186,9 +186,11 @@ class MemorySource:
         transposed : also build the transposed matrices the dual uses now
             (:meth:`build_transposed`) instead of at the first dual.
         workers : threads that read (and transpose) views side by side (default: one
-            per CPU; 1 = in this thread). Decoding and the compiled transposes release
-            the GIL: 4 full-size positions loaded in 0.88 s on 2 threads against 2.1 s
-            in one, and transposed in 1.1 s against 3.0 s.
+            per CPU; 1 = in this thread). The compiled transposes release the GIL: 4
+            full-size positions transposed in 1.1–1.35 s on 2 threads against 2.7–3.9 s
+            in one. The reads gained nothing measurable on the 2-core development VM
+            (0.85–1.8 s either way: Zarr already decodes a read's chunks concurrently);
+            a slower disk or a network file system may overlap them.
         """
         ks = store.keys() if keys is None else [parse_key(k) for k in keys]
 
