@@ -186,7 +186,7 @@ class MemorySource:
         transposed : also build the transposed matrices the dual uses now
             (:meth:`build_transposed`) instead of at the first dual.
         workers : threads that read (and transpose) views side by side (default: one
-            per CPU; 1 = in this thread). The compiled transposes release the GIL: 4
+            per CPU, at most 8; 1 = in this thread). The compiled transposes release the GIL: 4
             full-size positions transposed in 1.1–1.35 s on 2 threads against 2.7–3.9 s
             in one. The reads gained nothing measurable on the 2-core development VM
             (0.85–1.8 s either way: Zarr already decodes a read's chunks concurrently);
@@ -269,16 +269,20 @@ class MemorySource:
         return float(self._views[parse_key(key)][level][4])
 
 
+_MAX_LOAD_THREADS = 8  # default cap: each view in flight also holds its transpose's temporaries
+
+
 def _threaded(label: str, fn, items: list, workers: int | None, progress: bool) -> list:
-    """``[fn(x) for x in items]`` on ``workers`` threads (default one per CPU), in order,
-    with a progress line; the first exception is raised once all have stopped."""
+    """``[fn(x) for x in items]`` on ``workers`` threads (default one per CPU, at most
+    :data:`_MAX_LOAD_THREADS`), in order, with a progress line; the first exception is
+    raised once all have stopped."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .progress import Progress
 
     if workers is not None and int(workers) < 1:
         raise ConfigError(f"workers={workers}: give at least 1 thread (or None: one per CPU)")
-    n = min(len(items), (os.cpu_count() or 1) if workers is None else int(workers))
+    n = min(len(items), min(os.cpu_count() or 1, _MAX_LOAD_THREADS) if workers is None else int(workers))
     if not items:
         return []
     with Progress(label, len(items), enabled=progress) as bar:
