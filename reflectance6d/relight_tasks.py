@@ -186,11 +186,12 @@ class MemorySource:
         transposed : also build the transposed matrices the dual uses now
             (:meth:`build_transposed`) instead of at the first dual.
         workers : threads that read (and transpose) views side by side (default: one
-            per CPU, at most 8; 1 = in this thread). The compiled transposes release the GIL: 4
-            full-size positions transposed in 1.1–1.35 s on 2 threads against 2.7–3.9 s
-            in one. The reads gained nothing measurable on the 2-core development VM
-            (0.85–1.8 s either way: Zarr already decodes a read's chunks concurrently);
-            a slower disk or a network file system may overlap them.
+            per CPU, at most 8; 1 = in this thread). The compiled transposes release
+            the GIL: 4 full-size positions transposed in 1.1–1.35 s on 2 threads
+            against 2.7–3.9 s in one. The reads gained nothing measurable on the
+            2-core development VM (0.85–1.8 s either way: Zarr already decodes a
+            read's chunks concurrently); a slower disk or a network file system may
+            overlap them.
         """
         ks = store.keys() if keys is None else [parse_key(k) for k in keys]
 

@@ -66,7 +66,7 @@ def test_packed_dual_is_within_float32_rounding_of_the_float64_product(channels)
     np.testing.assert_array_equal(part, full[17:37])
 
 
-def values_dense(dense):
+def _as_float16(dense):
     """The dense (pixels, columns, C) values as float16 would store them, in float64."""
     return dense.astype(np.float16).astype(np.float64)
 
@@ -102,7 +102,7 @@ def test_stream_format_headers_records_and_padding():
     # a padded one on the way), from any first column
     y = np.array([[1.0, 10.0, 100.0], [2.0, 20.0, 200.0], [3.0, 30.0, 300.0]])
     x, factor = pc.light(y)
-    ref = np.einsum("ijc,ic->jc", values_dense(dense), y)
+    ref = np.einsum("ijc,ic->jc", _as_float16(dense), y)
     for j0 in range(4):
         out = np.zeros((4 - j0, 3))
         pc.dual_into(x, out, j0, 4, scale=factor)
