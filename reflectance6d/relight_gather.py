@@ -49,6 +49,14 @@ def _declare(module, name: str, fnty):
         return ir.Function(module, fnty, name)
 
 
+def _prefetch(builder, ptr, *, write: bool = False) -> None:
+    """Emit a data-prefetch hint for ``ptr`` (any pointer; never faults, also past an
+    array's end) into all cache levels, for a read or a write."""
+    i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+    fn = _declare(builder.module, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+    builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, int(write)), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+
+
 @intrinsic
 def _row_dot4(typingctx, indices, values, x4, p0, p1, nc):  # pragma: no cover - compiled
     """(float64 × 4) Σ_{p0 ≤ p < p1} values[p, :nc] · x4[indices[p], :nc], lanes ≥ nc = 0.
@@ -77,8 +85,6 @@ def _row_dot4(typingctx, indices, values, x4, p0, p1, nc):  # pragma: no cover -
         suffix = {"half": "f16", "float": "f32", "double": "f64"}[str(elem)]
         mload = _declare(builder.module, f"llvm.masked.load.v4{suffix}.p0",
                          ir.FunctionType(vt, [vt.as_pointer(), i32, vb, vt]))
-        i8p = ir.IntType(8).as_pointer()
-        prefetch = _declare(builder.module, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
         lanes = ir.Constant(ir.VectorType(i64, _LANES), list(range(_LANES)))
         splat = builder.insert_element(ir.Constant(ir.VectorType(i64, _LANES), None), n_ch, ir.Constant(i32, 0))
         splat = builder.shuffle_vector(splat, ir.Constant(ir.VectorType(i64, _LANES), None),
@@ -123,8 +129,7 @@ def _row_dot4(typingctx, indices, values, x4, p0, p1, nc):  # pragma: no cover -
         # never faults, also past the arrays' ends); worth ~10 % on the development VM
         ahead = builder.add(p, ir.Constant(i64, _PREFETCH))
         for ptr in (builder.gep(idx_a.data, [ahead]), builder.gep(vals_base, [builder.mul(ahead, n_ch)])):
-            builder.call(prefetch, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
-                                    ir.Constant(i32, 1)])
+            _prefetch(builder, ptr)
         new_a = builder.fadd(acc_a, term(p))
         new_b = builder.fadd(acc_b, term(p_next))
         p.add_incoming(builder.add(p, ir.Constant(i64, 2)), pair_body)

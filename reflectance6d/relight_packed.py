@@ -43,7 +43,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _add_lanes, _declare, pad4
+from .relight_gather import _add_lanes, _declare, _prefetch, pad4
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -74,10 +74,7 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         f32, f64 = ir.FloatType(), ir.DoubleType()
         v8h, v8f, v4f, v4d = ir.VectorType(ir.HalfType(), 8), ir.VectorType(f32, 8), ir.VectorType(f32, 4), \
             ir.VectorType(f64, 4)
-        i8p = ir.IntType(8).as_pointer()
-        mod = builder.module
-        fma = _declare(mod, "llvm.fmuladd.v8f32", ir.FunctionType(v8f, [v8f, v8f, v8f]))
-        prefetch = _declare(mod, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+        fma = _declare(builder.module, "llvm.fmuladd.v8f32", ir.FunctionType(v8f, [v8f, v8f, v8f]))
         s_arr = context.make_array(signature.args[0])(context, builder, args[0])
         l_arr = context.make_array(signature.args[1])(context, builder, args[1])
         words = s_arr.data  # i64*
@@ -154,8 +151,7 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
 
         builder.position_at_end(quad_body)
         # a hint (never faults, also past the stream's end): the stream _PREFETCH_WORDS ahead
-        ahead = builder.bitcast(builder.gep(words, [builder.add(p, c64(_PREFETCH_WORDS))]), i8p)
-        builder.call(prefetch, [ahead, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        _prefetch(builder, builder.gep(words, [builder.add(p, c64(_PREFETCH_WORDS))]))
         new_a = pair(p, acc_a, lb)
         new_b = pair(builder.add(p, c64(2)), acc_b, lb)
         p.add_incoming(builder.add(p, c64(4)), quad_body)
@@ -202,13 +198,8 @@ def _prefetch_write(typingctx, arr, i):  # pragma: no cover - compiled
     sig = types.void(arr, i)
 
     def codegen(context, builder, signature, args):
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        prefetch = _declare(builder.module, "llvm.prefetch.p0", fnty)
         data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        ptr = builder.bitcast(builder.gep(data, [args[1]]), i8p)
-        builder.call(prefetch, [ptr, ir.Constant(i32, 1), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        _prefetch(builder, builder.gep(data, [args[1]]), write=True)
         return context.get_dummy_value()
 
     return sig, codegen
