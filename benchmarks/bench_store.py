@@ -186,10 +186,10 @@ def main(argv=None) -> int:
         n_proj = proj[0] * proj[1]
         # bytes each product must move at least once per relight (see the docstring)
         touched_rows = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
-        touched_cols = sum(f.stream.nbytes for f in forms) + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
+        streams = [f.stream for f in forms]
+        touched_cols = sum(st.nbytes for st in streams) + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
         bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
         csr_entries = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
-        streams = [f.stream for f in forms]
         print(f"\n## dual relight of {n_pos} positions (float64 accumulation)")
         print(f"copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), {bw2 / 1e9:.1f} GB/s (2 threads), read + written bytes")
         relight.dual(mem, {keys[0]: lights[keys[0]]})  # compile / warm

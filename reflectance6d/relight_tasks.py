@@ -34,6 +34,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ConfigError, ShapeError, StoreError
+from .executors import open_executor, run_tasks
 from .relight_gather import TransposedColumns, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
 from .relight_packed import PackedColumns, pack_columns, packable
@@ -275,30 +276,13 @@ _MAX_LOAD_THREADS = 8  # default cap: each view in flight also holds its transpo
 
 def _threaded(label: str, fn, items: list, workers: int | None, progress: bool) -> list:
     """``[fn(x) for x in items]`` on ``workers`` threads (default one per CPU, at most
-    :data:`_MAX_LOAD_THREADS`), in order, with a progress line; the first exception is
-    raised once all have stopped."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from .progress import Progress
-
+    :data:`_MAX_LOAD_THREADS`) through :func:`~reflectance6d.executors.run_tasks`: in
+    order, with a progress line, the first error re-raised."""
     if workers is not None and int(workers) < 1:
         raise ConfigError(f"workers={workers}: give at least 1 thread (or None: one per CPU)")
     n = min(len(items), min(os.cpu_count() or 1, _MAX_LOAD_THREADS) if workers is None else int(workers))
-    if not items:
-        return []
-    with Progress(label, len(items), enabled=progress) as bar:
-        if n == 1:
-            out = []
-            for x in items:
-                out.append(fn(x))
-                bar.update()
-            return out
-        with ThreadPoolExecutor(n, thread_name_prefix=f"r6d-{label}") as ex:
-            futures = [ex.submit(fn, x) for x in items]
-            for f in futures:
-                f.exception()  # wait, in order
-                bar.update()
-        return [f.result() for f in futures]
+    with open_executor("serial" if n <= 1 else f"threads:{n}") as ex:
+        return run_tasks(ex, fn, [(x,) for x in items], label=label, progress=progress)
 
 
 def as_source(field):
