@@ -48,9 +48,9 @@ from .errors import ConfigError, ShapeError, StoreError
 from .executors import executor_workers, open_executor, run_tasks
 from .relight_kernels import nonzero_blocks
 from .relight_tasks import (MemorySource, StoreSource, as_source, column_lights, dual_columns_task, dual_task, grid_id,
-                            plan_tasks, primal_task)
+                            light_name, plan_tasks, primal_task)
 from .store_layout import ViewKey, parse_key
-from .transport import as_pattern
+from .transport import as_pattern, check_finite_values
 
 __all__ = [
     "dual",
@@ -78,11 +78,13 @@ def _tasks_per_worker(source) -> int:
 # ---------------------------------------------------------------------- light fields
 
 
-def normalise_lights(source, lights) -> dict[ViewKey, np.ndarray]:
+def normalise_lights(source, lights, *, check_finite: bool = True) -> dict[ViewKey, np.ndarray]:
     """Validate a light field against the field's views.
 
     lights : mapping key → image (Hc, Wc[, C]) or scalar weight (a uniform pattern), or
         an array (n_keys, Hc, Wc[, C]) holding one pattern per view in ``keys()`` order
+    check_finite : False leaves the NaN/inf check of the patterns to the caller (the
+        dual checks them in the pass that prepares them for its product)
     returns key → (Hc·Wc, C) float64
     """
     keys = source.keys()
@@ -115,9 +117,9 @@ def normalise_lights(source, lights) -> dict[ViewKey, np.ndarray]:
                 raise ShapeError(f"weight {value!r} of view {key} is not finite")
             out[key] = np.full((v.n_camera, c), w)
             continue
-        p = as_pattern(value, v.camera_shape, name=f"light pattern of view {key}")
+        p = as_pattern(value, v.camera_shape, name=light_name(key), check_finite=check_finite)
         if p.shape[2] not in (1, c):
-            raise ShapeError(f"light pattern of view {key} has {p.shape[2]} channels, the field has {c}")
+            raise ShapeError(f"{light_name(key)} has {p.shape[2]} channels, the field has {c}")
         p = p.reshape(v.n_camera, p.shape[2])
         out[key] = np.ascontiguousarray(np.repeat(p, c, axis=1) if p.shape[1] == 1 and c > 1 else p)
     return out
@@ -152,7 +154,8 @@ def dual(
     if product not in ("auto", "rows", "columns"):
         raise ConfigError(f"product={product!r} is not 'auto', 'rows' or 'columns'")
     source = as_source(field)
-    y = normalise_lights(source, lights)
+    # NaN/inf: checked below, by rows here, by columns in the pass preparing the lights
+    y = normalise_lights(source, lights, check_finite=False)
     active = _active_row_blocks(source, y)
     grids: dict = {}  # grid_id → BlockGrid, filled by the product
     hp, wp = source.projector_shape
@@ -162,6 +165,8 @@ def dual(
     if product == "columns" or (product == "auto" and _use_columns(source, y, active)):
         totals = _dual_by_columns(source, y, executor, progress, grids, out.reshape(-1, source.channels))
     else:
+        for key, yk in y.items():
+            check_finite_values(yk, light_name(key))
         totals = _dual_by_rows(source, y, active, executor, progress, grids)
     for gid, t in totals.items():
         g = grids[gid]

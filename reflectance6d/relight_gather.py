@@ -35,6 +35,7 @@ from numba.extending import intrinsic
 from .errors import ShapeError
 from .relight_kernels import _order as visit_order
 from .relight_kernels import kernel_values
+from .transport import check_finite_values
 
 __all__ = ["gather_rows_into", "transpose", "pad4", "aligned4", "TransposedColumns", "warm_up"]
 
@@ -321,8 +322,10 @@ class TransposedColumns:
         return self.indptr.nbytes + self.indices.nbytes + self.values.nbytes
 
     @staticmethod
-    def light(y: np.ndarray) -> tuple[np.ndarray, float]:
-        """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1)."""
+    def light(y: np.ndarray, *, name: str = "light") -> tuple[np.ndarray, float]:
+        """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1).
+        Raises ShapeError, naming ``name``, for NaN or infinite values."""
+        check_finite_values(y, name)
         return pad4(y), 1.0
 
     def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:

@@ -43,7 +43,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _add_lanes, _declare, _prefetch, pad4
+from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, aligned4
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -52,6 +52,12 @@ MAX_OFFSET = 0xFFFF  # largest camera-pixel offset from a segment's base
 _PREFETCH_WORDS = 256  # software prefetch distance along the stream (2 KiB)
 _OUT_AHEAD = 64  # write-prefetch distance along the output, in columns
 _CHANNELS = 3
+# Lights whose largest |value| lies in [2⁻⁶⁴, 2⁶⁴] (or is 0) go to float32 unscaled: their
+# products with float16 values and the CHUNK-term float32 sums stay within
+# [2⁻⁸⁸, 2⁸⁶] for the peak, far inside float32's normal range [2⁻¹²⁶, 2¹²⁸).
+_UNSCALED_PEAK = (2.0**-64, 2.0**64)
+_SIGN_OFF = np.uint64(0x7FFF_FFFF_FFFF_FFFF)
+_NON_FINITE = 0x7FF0_0000_0000_0000  # |x| bits at or above this: inf or NaN
 
 
 def packable(values: np.ndarray) -> bool:
@@ -216,6 +222,24 @@ def _packed_dual(offsets, stream, light4, out, j0, scale):  # pragma: no cover -
         w = r[4]
 
 
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _fill4_peak(x, bits, out):  # pragma: no cover - compiled
+    """``out[:, :C] = float32(x)``, lanes ≥ C zero; returns the largest ``bits & ~sign``
+    (``bits``: x viewed as uint64), i.e. the IEEE bits of max |x|, ≥ :data:`_NON_FINITE`
+    when an entry is NaN or infinite. One pass: the peak and the finiteness check
+    cost no read of their own."""
+    nc = x.shape[1]
+    top = np.uint64(0)
+    for i in range(x.shape[0]):
+        for c in range(_LANES):
+            if c < nc:
+                top = max(top, bits[i, c] & _SIGN_OFF)
+                out[i, c] = x[i, c]
+            else:
+                out[i, c] = 0.0
+    return top
+
+
 @numba.njit(cache=True, nogil=True)
 def _segment_end(t_idx, p, e):  # pragma: no cover - compiled
     """First entry after p (< e) whose camera pixel is more than MAX_OFFSET past p's."""
@@ -307,16 +331,29 @@ class PackedColumns:
         return self.offsets.nbytes + self.stream.nbytes
 
     @staticmethod
-    def light(y: np.ndarray) -> tuple[np.ndarray, float]:
+    def light(y: np.ndarray, *, name: str = "light") -> tuple[np.ndarray, float]:
         """(n_camera, C) float64 light → ((n_camera, 4) float32 for :meth:`dual_into`, factor).
 
-        The light is divided by a power of two ``factor`` near its largest magnitude
-        (exact), so float32 neither overflows nor flushes it; pass ``scale · factor``.
+        One pass converts the light and finds its largest magnitude. A light whose peak
+        lies outside [2⁻⁶⁴, 2⁶⁴] is converted again divided by a power of two
+        ``factor`` near its peak (exact), so float32 neither overflows nor flushes it;
+        pass ``scale · factor``. (Within that range the factor is 1 and the result is
+        bit for bit what the scaled light gives.) Raises ShapeError, naming ``name``,
+        for NaN or infinite values.
         """
-        y = np.asarray(y, np.float64)
-        peak = max(float(y.max()), -float(y.min())) if y.size else 0.0  # numpy's reductions are SIMD
-        factor = 2.0 ** math.frexp(peak)[1] if peak > 0 and math.isfinite(peak) else 1.0
-        return pad4(y, 1.0 / factor, dtype=np.float32), factor
+        y = np.ascontiguousarray(y, np.float64)
+        if y.ndim != 2 or not 1 <= y.shape[1] <= _LANES:
+            raise ShapeError(f"{name}: expected (n, C ≤ {_LANES}), got {y.shape}")
+        out = aligned4(y.shape[0], np.float32)
+        top = int(_fill4_peak(y, y.view(np.uint64), out)) if y.size else 0
+        if top >= _NON_FINITE:
+            raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(y)))} NaN or infinite values")
+        peak = float(np.array([top], np.uint64).view(np.float64)[0])
+        if peak == 0.0 or _UNSCALED_PEAK[0] <= peak <= _UNSCALED_PEAK[1]:
+            return out, 1.0
+        factor = 2.0 ** math.frexp(peak)[1]
+        _fill4(y, 1.0 / factor, out)
+        return out, factor
 
     def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:
         """``out[j - j0] += scale · Σ_i T[i, j] · light[i]`` for columns ``[j0, j1)``.

@@ -401,9 +401,15 @@ def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs:
     return gid, j0, out
 
 
+def light_name(key) -> str:
+    """How errors name a view's light pattern."""
+    return f"light pattern of view {key}"
+
+
 def column_lights(source: "MemorySource", y: Mapping, *, executor=None) -> dict:
     """The lights the column forms of the lit views read: ``(key, form type) → (array,
-    factor)``, prepared as one task per view and form type on ``executor`` (default here)."""
+    factor)``, prepared as one task per view and form type on ``executor`` (default here).
+    Raises ShapeError for a light with NaN or inf (the forms' ``light`` checks it)."""
     todo = []
     for key, yk in y.items():
         if yk.shape[0] != source.view(key).n_camera:
@@ -411,9 +417,10 @@ def column_lights(source: "MemorySource", y: Mapping, *, executor=None) -> dict:
         kinds = {type(source.columns(key, level)) for level in range(len(source.view(key).levels))}
         todo += [(key, kind) for kind in sorted(kinds, key=lambda k: k.__name__)]
     if executor is None:
-        results = [kind.light(y[key]) for key, kind in todo]
+        results = [kind.light(y[key], name=light_name(key)) for key, kind in todo]
     else:
-        results = [f.result() for f in [executor.submit(kind.light, y[key]) for key, kind in todo]]
+        futures = [executor.submit(kind.light, y[key], name=light_name(key)) for key, kind in todo]
+        results = [f.result() for f in futures]
     return {(key, kind.__name__): r for (key, kind), r in zip(todo, results)}
 
 

@@ -516,10 +516,12 @@ class Transport:
         return np.sum([lv.matrix.data.astype(np.float64).sum(axis=0) for lv in self.levels], axis=0)
 
 
-def as_pattern(pattern: np.ndarray, shape: tuple[int, int], *, name: str = "pattern") -> np.ndarray:
+def as_pattern(pattern: np.ndarray, shape: tuple[int, int], *, name: str = "pattern",
+               check_finite: bool = True) -> np.ndarray:
     """Validate an image of the given (H, W) and return it as (H, W, C) float64.
 
-    Raises ShapeError for a wrong shape or for NaN/inf values.
+    Raises ShapeError for a wrong shape or (unless ``check_finite`` is False: for a
+    caller whose own pass over the values checks them) for NaN/inf values.
     """
     p = np.asarray(pattern)
     if p.ndim == 2:
@@ -529,10 +531,16 @@ def as_pattern(pattern: np.ndarray, shape: tuple[int, int], *, name: str = "patt
     if not np.issubdtype(p.dtype, np.number) or np.issubdtype(p.dtype, np.complexfloating):
         raise ShapeError(f"{name} has dtype {p.dtype}, expected a real number type")
     p = p.astype(np.float64, copy=False)
+    if check_finite:
+        check_finite_values(p, name)
+    return p
+
+
+def check_finite_values(values: np.ndarray, name: str) -> None:
+    """Raise ShapeError, naming ``name``, when ``values`` holds NaN or inf."""
     # a finite sum implies finite entries (a NaN or inf makes the sum NaN or inf); only
     # when it is not (NaN/inf inside, or a sum that overflows) are the entries checked
     with np.errstate(over="ignore", invalid="ignore"):
-        total = np.sum(p)
-    if not np.isfinite(total) and not np.all(np.isfinite(p)):
-        raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(p)))} NaN or infinite values")
-    return p
+        total = np.sum(values)
+    if not np.isfinite(total) and not np.all(np.isfinite(values)):
+        raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(values)))} NaN or infinite values")

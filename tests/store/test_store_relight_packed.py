@@ -165,6 +165,58 @@ def test_lights_beyond_float32_range_are_rescaled_not_overflowed(magnitude):
     assert np.all(np.abs(out - ref) <= 1e-6 * mag)
 
 
+def test_lights_in_range_go_unscaled_and_match_the_scaled_product_bit_for_bit():
+    """One pass converts the light and finds its peak: within [2⁻⁶⁴, 2⁶⁴] the factor is
+    1, and the product equals the one with the light divided by a power of two near its
+    peak (the old way) exactly; only lights beyond that range are converted again."""
+    indptr, indices, values = _random_csr(120, 40, 0.3, 3, seed=11)
+    pc, _ = _packed(indptr, indices, values, 40)
+    rng = np.random.default_rng(12)
+    for magnitude, expect_unit in [(1.0, True), (2.0**60, True), (2.0**-60, True), (2.0**70, False), (2.0**-70, False)]:
+        y = rng.uniform(-1, 1, (120, 3)) * magnitude
+        x, factor = pc.light(y)
+        assert (factor == 1.0) == expect_unit
+        if expect_unit:
+            np.testing.assert_array_equal(x[:, :3], y.astype(np.float32))
+        assert not x[:, 3].any()
+        e = 2.0 ** np.frexp(np.abs(y).max())[1]
+        x_scaled = np.zeros_like(x)
+        x_scaled[:, :3] = (y / e).astype(np.float32)
+        out, ref = np.zeros((40, 3)), np.zeros((40, 3))
+        pc.dual_into(x, out, 0, 40, scale=0.5 * factor)
+        pc.dual_into(x_scaled, ref, 0, 40, scale=0.5 * e)
+        np.testing.assert_array_equal(out, ref)
+    x, factor = pc.light(np.zeros((120, 1)))  # a dark light: no division by its peak
+    assert factor == 1.0 and not x.any()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_lights_are_named_by_both_column_forms(bad):
+    indptr, indices, values = _random_csr(30, 10, 0.3, 3, seed=13)
+    pc, tc = _packed(indptr, indices, values, 10)
+    y = np.ones((30, 3))
+    y[7, 2] = bad
+    y[9, 0] = bad
+    for form in (pc, tc):
+        with pytest.raises(ShapeError, match="light of view 3:0 contains 2 NaN or infinite values"):
+            form.light(y, name="light of view 3:0")
+    with pytest.raises(ShapeError, match=r"expected \(n, C ≤ 4\)"):
+        pc.light(np.ones((30, 5)))
+
+
+def test_dual_by_columns_and_by_rows_reject_a_non_finite_light(tmp_path, views):
+    """The dual defers the NaN/inf check to its product: by columns the pass preparing
+    the lights makes it, by rows a check before the tasks; both name the view."""
+    s = FieldStore.create(tmp_path / "n.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
+    s.write_position(0, views[:2])
+    mem = MemorySource.from_store(s, transposed=True)
+    lights = {k: np.ones(views[0].camera_shape + (3,)) for k in mem.keys()}
+    lights[ViewKey(0, 1)][3, 4, 1] = np.nan
+    for source, product in [(mem, "columns"), (mem, "auto"), (mem, "rows"), (s, "auto")]:
+        with pytest.raises(ShapeError, match="light pattern of view 0:1 contains 1 NaN or infinite values"):
+            relight.dual(source, lights, product=product, executor="threads:2")
+
+
 def test_packing_and_products_reject_bad_input():
     indptr, indices, values = _random_csr(10, 8, 0.4, 3, seed=7)
     t = transpose(indptr, indices, values, 8)
