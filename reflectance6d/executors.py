@@ -36,7 +36,7 @@ from typing import Callable, Iterable, Iterator
 from .errors import ConfigError
 from .progress import Progress
 
-__all__ = ["SerialExecutor", "open_executor", "executor_workers", "run_tasks", "EXECUTOR_SPECS"]
+__all__ = ["SerialExecutor", "open_executor", "executor_workers", "shares_memory", "run_tasks", "EXECUTOR_SPECS"]
 
 EXECUTOR_SPECS = ("serial", "threads[:N]", "processes[:N]", "dask-local[:N]", "dask:ADDRESS")
 
@@ -147,6 +147,13 @@ def executor_workers(executor: Executor) -> int:
         except Exception:  # noqa: BLE001 - a cluster that cannot answer counts as one
             return 1
     return os.cpu_count() or 1
+
+
+def shares_memory(executor: Executor) -> bool:
+    """Whether the executor runs tasks in this process (serial, a thread pool), so that
+    a task may write into an array of the caller's (a disjoint part of it) instead of
+    returning a copy."""
+    return isinstance(executor, (SerialExecutor, ThreadPoolExecutor))
 
 
 def run_tasks(

@@ -45,7 +45,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import ConfigError, ShapeError, StoreError
-from .executors import executor_workers, open_executor, run_tasks
+from .executors import executor_workers, open_executor, run_tasks, shares_memory
 from .relight_kernels import nonzero_blocks
 from .relight_tasks import (MemorySource, StoreSource, as_source, column_lights, dual_columns_task, dual_task, grid_id,
                             light_name, plan_tasks, primal_task)
@@ -207,25 +207,27 @@ def _use_columns(source, y, active) -> bool:
 
 def _dual_by_columns(source, y, executor, progress, grids, out_pixels) -> dict[str, np.ndarray]:
     """Block totals per coarse grid; the pixel grid's ranges go straight into
-    ``out_pixels`` ((Hp·Wp, C), the tasks' ranges are disjoint)."""
+    ``out_pixels`` ((Hp·Wp, C), the tasks' ranges are disjoint). On an executor that
+    shares memory the tasks add into these arrays themselves."""
     keys = sorted(y)
     for key in keys:
         for lv in source.view(key).levels:
             grids[grid_id(lv.grid)] = lv.grid
+    totals = {gid: np.zeros((g.n_blocks, source.channels)) for gid, g in grids.items() if not g.is_pixels}
     with open_executor(executor, preload=_PRELOAD) as ex:
         lights = column_lights(source, {key: y[key] for key in keys}, executor=ex)
         tasks = source.column_plan(keys, executor_workers(ex))
-        results = run_tasks(ex, dual_columns_task, [(source, gid, j0, j1, pairs, lights) for gid, j0, j1, pairs in tasks],
+        in_place = shares_memory(ex)
+
+        def into(gid, j0, j1):
+            return (out_pixels if grids[gid].is_pixels else totals[gid])[j0:j1] if in_place else None
+
+        results = run_tasks(ex, dual_columns_task,
+                            [(source, gid, j0, j1, pairs, lights, into(gid, j0, j1)) for gid, j0, j1, pairs in tasks],
                             label="relight dual", progress=progress)
-    totals: dict[str, np.ndarray] = {}
     for gid, j0, part in results:
-        if grids[gid].is_pixels:
-            out_pixels[j0 : j0 + part.shape[0]] += part
-            continue
-        t = totals.get(gid)
-        if t is None:
-            t = totals[gid] = np.zeros((grids[gid].n_blocks, source.channels))
-        t[j0 : j0 + part.shape[0]] += part
+        if part is not None:
+            (out_pixels if grids[gid].is_pixels else totals[gid])[j0 : j0 + part.shape[0]] += part
     return totals
 
 

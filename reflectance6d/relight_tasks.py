@@ -383,14 +383,17 @@ def plan_column_tasks(source: "MemorySource", keys, n_tasks: int) -> list[tuple[
 
 
 def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs: list[tuple],
-                      lights: dict) -> tuple[str, int, np.ndarray]:
+                      lights: dict, into: np.ndarray | None = None) -> tuple[str, int, np.ndarray | None]:
     """Blocks ``[j0, j1)`` of one grid: ``Σ_(key, level) scale · T_klᵀ y_k`` there.
 
     pairs : ``[(key, level), ...]`` with this grid; lights : ``(key, form type) →
     (array, factor)`` from the forms' ``light`` (:func:`column_lights`)
-    returns ``(grid_id, j0, (j1 - j0, C) float64 block totals)``
+    into : (j1 - j0, C) float64 C-contiguous, the caller's totals of these blocks, to
+        add to in place (an executor that shares memory: :func:`~reflectance6d.executors.shares_memory`)
+    returns ``(grid_id, j0, (j1 - j0, C) float64 block totals)``, or ``(grid_id, j0,
+    None)`` when they went into ``into``
     """
-    out = np.zeros((j1 - j0, source.channels))
+    out = np.zeros((j1 - j0, source.channels)) if into is None else into
     for key, level in pairs:
         form = source.columns(key, level)
         light = lights.get((key, type(form).__name__))
@@ -398,7 +401,7 @@ def dual_columns_task(source: "MemorySource", gid: str, j0: int, j1: int, pairs:
             continue
         x, factor = light
         form.dual_into(x, out, j0, j1, scale=source.scale(key, level) * factor)
-    return gid, j0, out
+    return gid, j0, None if into is not None else out
 
 
 def light_name(key) -> str:

@@ -1,11 +1,15 @@
 """Packed columns (float16 transports, 8 bytes per entry): format, products, hard cases."""
 
+import pickle
+from concurrent.futures import Executor, Future
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
 from reflectance6d import relight
 from reflectance6d.errors import ShapeError
+from reflectance6d.executors import SerialExecutor, shares_memory
 from reflectance6d.relight_gather import TransposedColumns, transpose
 from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, PackedColumns, pack_columns, packable
 from reflectance6d.relight_tasks import MemorySource
@@ -269,3 +273,32 @@ def test_float16_field_in_memory_packs_and_relights_like_the_store(tmp_path, vie
     assert relight._use_columns(mem, relight.normalise_lights(mem, lights),
                                 relight._active_row_blocks(mem, relight.normalise_lights(mem, lights)))
     assert ViewKey(1, 1) in mem.keys()
+
+
+class _CopyingExecutor(Executor):
+    """Runs each task at submit on pickled copies of its arguments, as a process pool
+    would: the tasks cannot write into the caller's arrays and must return theirs."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        f = Future()
+        f.set_result(fn(*pickle.loads(pickle.dumps(args)), **kwargs))
+        return f
+
+
+def test_columns_tasks_add_in_place_only_where_the_executor_shares_memory(tmp_path, views):
+    """Serial and thread executors let each task add its block range into the dual's
+    own output; any other executor gets copies back; the images are bit for bit equal,
+    for the pixel grid and for a coarse level's (upsampled) blocks."""
+    s = FieldStore.create(tmp_path / "p.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
+    s.write_position(0, views[:2])
+    s.write_position(1, views[2:4])
+    mem = MemorySource.from_store(s, transposed=True)
+    assert {lv.grid.is_pixels for k in mem.keys() for lv in mem.view(k).levels} == {True, False}
+    rng = np.random.default_rng(9)
+    lights = {k: rng.uniform(0, 1, views[0].camera_shape + (3,)) for k in mem.keys()}
+    assert shares_memory(SerialExecutor()) and not shares_memory(_CopyingExecutor())
+    copied = relight.dual(mem, lights, product="columns", executor=_CopyingExecutor())
+    for ex in ("serial", "threads:2"):
+        np.testing.assert_array_equal(relight.dual(mem, lights, product="columns", executor=ex), copied)
+    by_rows = relight.dual(s, lights)
+    assert np.abs(copied - by_rows).max() <= 1e-6 * np.abs(by_rows).max()
