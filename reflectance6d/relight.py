@@ -225,6 +225,7 @@ def _dual_by_columns(source, y, executor, progress, grids, out_pixels) -> dict[s
         results = run_tasks(ex, dual_columns_task,
                             [(source, gid, j0, j1, pairs, lights, into(gid, j0, j1)) for gid, j0, j1, pairs in tasks],
                             label="relight dual", progress=progress)
+    source.recycle_lights(lights)  # every task is done (after an error they are simply dropped)
     for gid, j0, part in results:
         if part is not None:
             (out_pixels if grids[gid].is_pixels else totals[gid])[j0 : j0 + part.shape[0]] += part

@@ -200,14 +200,27 @@ def _fill4(x, scale, out):  # pragma: no cover - compiled
             out[i, c] = x[i, c] * scale if c < nc else 0.0
 
 
-def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64) -> np.ndarray:
+def light_out(out: np.ndarray | None, n: int, dtype) -> np.ndarray:
+    """``out`` checked to be a C-contiguous (n, 4) ``dtype`` array, or a new one
+    (:func:`aligned4`) when it is None."""
+    if out is None:
+        return aligned4(n, dtype)
+    if out.dtype != np.dtype(dtype) or out.shape != (n, _LANES) or not out.flags.c_contiguous or \
+            not out.flags.writeable:
+        raise ShapeError(f"light buffer must be a writeable C-contiguous {np.dtype(dtype)} {(n, _LANES)} array, "
+                         f"got {out.dtype} {out.shape}")
+    return out
+
+
+def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
     """(n, C ≤ 4) → C-contiguous (n, 4) ``x · scale`` (formed in float64, then rounded
-    to ``dtype``: float64 or float32), lanes ≥ C zero, rows aligned (:func:`aligned4`).
+    to ``dtype``: float64 or float32), lanes ≥ C zero, rows aligned (:func:`aligned4`),
+    written into ``out`` when given (see :func:`light_out`).
     One compiled pass (numpy's strided multiply into the 4-lane rows is ~20× slower)."""
     x = np.asarray(x)
     if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
         raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
-    out = aligned4(x.shape[0], dtype)
+    out = light_out(out, x.shape[0], dtype)
     _fill4(np.ascontiguousarray(x, np.float64), float(scale), out)
     return out
 
@@ -292,7 +305,7 @@ class TransposedColumns:
 
     The *column form* interface (shared with
     :class:`~reflectance6d.relight_packed.PackedColumns`): ``work``, ``nbytes``,
-    ``light(y)`` and ``dual_into(light, out, j0, j1, scale)``.
+    ``LIGHT_DTYPE``, ``light(y, name=, out=)`` and ``dual_into(light, out, j0, j1, scale)``.
 
     indptr (n_cols + 1,) int64; indices (nnz,) uint32 camera pixels; values (nnz, C ≤ 4)
     float16/32/64 as stored; n_camera : the light's length.
@@ -302,6 +315,8 @@ class TransposedColumns:
     indices: np.ndarray
     values: np.ndarray
     n_camera: int
+
+    LIGHT_DTYPE = np.float64  # what :meth:`light` makes (class attribute, not a field)
 
     @classmethod
     def of(cls, indptr, indices, values, n_cols: int, n_camera: int) -> "TransposedColumns":
@@ -322,11 +337,12 @@ class TransposedColumns:
         return self.indptr.nbytes + self.indices.nbytes + self.values.nbytes
 
     @staticmethod
-    def light(y: np.ndarray, *, name: str = "light") -> tuple[np.ndarray, float]:
-        """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1).
-        Raises ShapeError, naming ``name``, for NaN or infinite values."""
+    def light(y: np.ndarray, *, name: str = "light", out: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """(n_camera, C) float64 light → ((n_camera, 4) float64 for :meth:`dual_into`, factor 1),
+        into ``out`` when given (see :func:`light_out`). Raises ShapeError, naming
+        ``name``, for NaN or infinite values."""
         check_finite_values(y, name)
-        return pad4(y), 1.0
+        return pad4(y, out=out), 1.0
 
     def dual_into(self, light4: np.ndarray, out: np.ndarray, j0: int, j1: int, scale: float = 1.0) -> None:
         """``out[j - j0] += scale · Σ_i T[i, j] · light[i]`` for columns ``[j0, j1)``, float64 throughout."""

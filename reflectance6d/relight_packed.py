@@ -43,7 +43,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, aligned4
+from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, light_out
 
 __all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -330,9 +330,14 @@ class PackedColumns:
     def nbytes(self) -> int:
         return self.offsets.nbytes + self.stream.nbytes
 
+    LIGHT_DTYPE = np.float32  # what :meth:`light` makes (class attribute, not a field)
+
     @staticmethod
-    def light(y: np.ndarray, *, name: str = "light") -> tuple[np.ndarray, float]:
+    def light(y: np.ndarray, *, name: str = "light", out: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """(n_camera, C) float64 light → ((n_camera, 4) float32 for :meth:`dual_into`, factor).
+
+        out : an (n_camera, 4) float32 C-contiguous array to fill (default: a new one,
+        rows aligned, :func:`~reflectance6d.relight_gather.aligned4`).
 
         One pass converts the light and finds its largest magnitude. A light whose peak
         lies outside [2⁻⁶⁴, 2⁶⁴] is converted again divided by a power of two
@@ -344,7 +349,7 @@ class PackedColumns:
         y = np.ascontiguousarray(y, np.float64)
         if y.ndim != 2 or not 1 <= y.shape[1] <= _LANES:
             raise ShapeError(f"{name}: expected (n, C ≤ {_LANES}), got {y.shape}")
-        out = aligned4(y.shape[0], np.float32)
+        out = light_out(out, y.shape[0], np.float32)
         top = int(_fill4_peak(y, y.view(np.uint64), out)) if y.size else 0
         if top >= _NON_FINITE:
             raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(y)))} NaN or infinite values")

@@ -33,9 +33,10 @@ from typing import Mapping
 
 import numpy as np
 
+from .buffer_pool import BufferPool
 from .errors import ConfigError, ShapeError, StoreError
 from .executors import open_executor, run_tasks
-from .relight_gather import TransposedColumns, transpose
+from .relight_gather import TransposedColumns, aligned4, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
 from .relight_packed import PackedColumns, pack_columns, packable
 from .store_layout import ViewKey, parse_key
@@ -138,6 +139,8 @@ class MemorySource:
         self._meta = {}
         self._columns: dict[tuple[ViewKey, int], PackedColumns | TransposedColumns] = {}
         self._column_plans: dict[tuple, list] = {}
+        # the column forms' lights of the last dual, for the next (one per view and form type)
+        self._light_buffers = BufferPool(per_kind=len(views))
         for key, levels in views.items():
             hc, wc = camera_shapes[key]
             n = hc * wc
@@ -227,9 +230,21 @@ class MemorySource:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held: the CSR arrays and any transposed copies built so far."""
+        """Bytes held: the CSR arrays, any transposed copies built so far and the spare
+        light buffers a dual by columns leaves for the next (16 B per camera pixel and
+        view for float16 fields)."""
         csr = sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
-        return csr + sum(c.nbytes for c in self._columns.values())
+        return csr + sum(c.nbytes for c in self._columns.values()) + self._light_buffers.nbytes
+
+    def light_buffer(self, n: int, dtype) -> np.ndarray:
+        """An (n, 4) ``dtype`` array for a column form's light: a spare left by an
+        earlier dual (contents undefined) or a new one with aligned rows."""
+        return self._light_buffers.take((n, 4), dtype, lambda: aligned4(n, dtype))
+
+    def recycle_lights(self, lights: Mapping) -> None:
+        """Keep the arrays of :func:`column_lights`'s result for the next dual (they must
+        no longer be in use)."""
+        self._light_buffers.give(x for x, _factor in lights.values())
 
     def columns(self, key, level: int) -> PackedColumns | TransposedColumns:
         """Level ``level`` of view ``key`` transposed (projector blocks × camera pixels)
@@ -411,7 +426,9 @@ def light_name(key) -> str:
 
 def column_lights(source: "MemorySource", y: Mapping, *, executor=None) -> dict:
     """The lights the column forms of the lit views read: ``(key, form type) → (array,
-    factor)``, prepared as one task per view and form type on ``executor`` (default here).
+    factor)``, prepared as one task per view and form type on ``executor`` (default here)
+    in the source's spare buffers (:meth:`MemorySource.light_buffer`; give them back
+    with :meth:`MemorySource.recycle_lights` once the product is done).
     Raises ShapeError for a light with NaN or inf (the forms' ``light`` checks it)."""
     todo = []
     for key, yk in y.items():
@@ -419,10 +436,12 @@ def column_lights(source: "MemorySource", y: Mapping, *, executor=None) -> dict:
             raise ShapeError(f"light of view {key} has {yk.shape[0]} pixels, the view {source.view(key).n_camera}")
         kinds = {type(source.columns(key, level)) for level in range(len(source.view(key).levels))}
         todo += [(key, kind) for kind in sorted(kinds, key=lambda k: k.__name__)]
+    args = [(kind.light, y[key], light_name(key), source.light_buffer(y[key].shape[0], kind.LIGHT_DTYPE))
+            for key, kind in todo]
     if executor is None:
-        results = [kind.light(y[key], name=light_name(key)) for key, kind in todo]
+        results = [light(yk, name=name, out=buf) for light, yk, name, buf in args]
     else:
-        futures = [executor.submit(kind.light, y[key], name=light_name(key)) for key, kind in todo]
+        futures = [executor.submit(light, yk, name=name, out=buf) for light, yk, name, buf in args]
         results = [f.result() for f in futures]
     return {(key, kind.__name__): r for (key, kind), r in zip(todo, results)}
 

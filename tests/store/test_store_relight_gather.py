@@ -105,10 +105,12 @@ def test_dual_by_columns_and_by_rows_agree_with_transport_dual(views):
             got = relight.dual(mem, lights, executor=ex)
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
     # the transposed copies (float32 values: transposed CSRs) are cached, one per view
-    # and level, and counted in nbytes
+    # and level, and counted in nbytes, as are the spare lights the dense dual left for
+    # the next (one float64 4-lane light per view)
     expected = sum((lv.grid.n_blocks + 1) * 8 + lv.matrix.nnz * (4 + 3 * 4) for v in views for lv in v.levels)
+    spares = sum(np.prod(v.camera_shape) * 4 * 8 for v in views)
     assert all(isinstance(mem.columns(k, l), TransposedColumns) for k in keys for l in range(2))
-    assert len(mem._columns) == 2 * len(keys) and mem.nbytes - csr_bytes == expected
+    assert len(mem._columns) == 2 * len(keys) and mem.nbytes - csr_bytes == expected + spares
 
 
 def test_column_tasks_cover_every_block_once_and_balance_entries(views):
