@@ -115,12 +115,19 @@ def read_bandwidth(arrays, n_threads: int, repeats: int = 3) -> float:
 
 
 def timed(fn, repeats: int = 3):
-    best, out = np.inf, None
+    """(best wall time in s over ``repeats`` calls, the last call's result)."""
+    best, _median, out = timed_spread(fn, repeats)
+    return best, out
+
+
+def timed_spread(fn, repeats: int):
+    """(best, median wall time in s over ``repeats`` calls, the last call's result)."""
+    times, out = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        times.append(time.perf_counter() - t0)
+    return min(times), float(np.median(times)), out
 
 
 def main(argv=None) -> int:
@@ -204,10 +211,11 @@ def main(argv=None) -> int:
                   f"{entry_bytes / rd1:.3f} s = {rd1 / 1e9:.1f} GB/s (1 thread), {entry_bytes / rd2:.3f} s = "
                   f"{rd2 / 1e9:.1f} GB/s (2 threads)")
             for spec, bw in [("serial", bw1), ("threads:2", bw2)]:
-                t, img = timed(lambda spec=spec, product=product: relight.dual(mem, lights, executor=spec, product=product))
+                t, t_med, img = timed_spread(
+                    lambda spec=spec, product=product: relight.dual(mem, lights, executor=spec, product=product), 7)
                 ref = img if ref is None else ref
                 print(f"  in memory, {product}, {spec:10s}: {t:.3f} s = {t / (touched / bw):.2f}x the bound "
-                      f"({sum(nnz) / t / 1e6:.0f} M entries/s); max rel diff vs first "
+                      f"(median of 7 {t_med:.3f} s; {sum(nnz) / t / 1e6:.0f} M entries/s); max rel diff vs first "
                       f"{np.abs(img - ref).max() / np.abs(ref).max():.1e}")
         for spec in ["threads:2", "processes:2"]:
             relight.dual(store, {keys[0]: lights[keys[0]]}, executor=spec)  # warm workers/caches

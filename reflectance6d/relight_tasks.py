@@ -243,8 +243,8 @@ class MemorySource:
 
     def recycle_lights(self, lights: Mapping) -> None:
         """Keep the arrays of :func:`column_lights`'s result for the next dual (they must
-        no longer be in use)."""
-        self._light_buffers.give(x for x, _factor in lights.values())
+        no longer be in use; read-only ones, e.g. unpickled from a worker, are dropped)."""
+        self._light_buffers.give(x for x, _factor in lights.values() if x.flags.writeable and x.flags.c_contiguous)
 
     def columns(self, key, level: int) -> PackedColumns | TransposedColumns:
         """Level ``level`` of view ``key`` transposed (projector blocks × camera pixels)
