@@ -317,6 +317,8 @@ class PackedColumns:
     channels: int
     n_camera: int
 
+    LIGHT_DTYPE = np.float32  # what :meth:`light` makes (class attribute, not a field)
+
     @property
     def n_cols(self) -> int:
         return self.offsets.shape[0] - 1
@@ -330,14 +332,9 @@ class PackedColumns:
     def nbytes(self) -> int:
         return self.offsets.nbytes + self.stream.nbytes
 
-    LIGHT_DTYPE = np.float32  # what :meth:`light` makes (class attribute, not a field)
-
     @staticmethod
     def light(y: np.ndarray, *, name: str = "light", out: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """(n_camera, C) float64 light → ((n_camera, 4) float32 for :meth:`dual_into`, factor).
-
-        out : an (n_camera, 4) float32 C-contiguous array to fill (default: a new one,
-        rows aligned, :func:`~reflectance6d.relight_gather.aligned4`).
 
         One pass converts the light and finds its largest magnitude. A light whose peak
         lies outside [2⁻⁶⁴, 2⁶⁴] is converted again divided by a power of two
@@ -345,6 +342,9 @@ class PackedColumns:
         pass ``scale · factor``. (Within that range the factor is 1 and the result is
         bit for bit what the scaled light gives.) Raises ShapeError, naming ``name``,
         for NaN or infinite values.
+
+        out : an (n_camera, 4) float32 C-contiguous array to fill (default: a new one
+            with aligned rows, :func:`~reflectance6d.relight_gather.aligned4`)
         """
         y = np.ascontiguousarray(y, np.float64)
         if y.ndim != 2 or not 1 <= y.shape[1] <= _LANES:
