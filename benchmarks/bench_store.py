@@ -28,7 +28,9 @@ Prints, for the field store (pcodec, float16 values unless noted):
   output's read and write per projector pixel and position (48 B);
 - next to each, the time of a read-only pass over the bytes its entries occupy (the
   floor of any product that reads every entry once, at this machine's read
-  bandwidth, which is lower than its copy bandwidth counted in both directions).
+  bandwidth, which is lower than its copy bandwidth counted in both directions);
+- for the columns, the kernels alone: what the call around them (lights, tasks,
+  output) adds is the difference.
 """
 
 from __future__ import annotations
@@ -112,6 +114,32 @@ def read_bandwidth(arrays, n_threads: int, repeats: int = 3) -> float:
             _sum_words(w)
 
     return sum(w.nbytes for w in words) / best_threaded(work, [(p,) for p in parts], repeats)
+
+
+def kernels_alone(mem, lights, n_threads: int, repeats: int = 7) -> float:
+    """Best wall time (s) of the column products alone over every view and level: the
+    lights prepared beforehand, each thread taking its share of every view's columns
+    into one output per grid and thread, no executor, no planning."""
+    items = []
+    for k in mem.keys():
+        for li in range(len(mem.view(k).levels)):
+            form = mem.columns(k, li)
+            x, factor = form.light(lights[k].reshape(form.n_camera, -1))
+            items.append((form, x, factor * mem.scale(k, li)))
+    parts = []
+    for t in range(n_threads):
+        outs, part = {}, []
+        for form, x, scale in items:
+            j0, j1 = form.n_cols * t // n_threads, form.n_cols * (t + 1) // n_threads
+            out = outs.setdefault(form.n_cols, np.zeros((j1 - j0, mem.channels)))
+            part.append((form, x, scale, j0, j1, out))
+        parts.append((part,))
+
+    def work(part):
+        for form, x, scale, j0, j1, out in part:
+            form.dual_into(x, out, j0, j1, scale=scale)
+
+    return best_threaded(work, parts, repeats)
 
 
 def timed(fn, repeats: int = 3):
@@ -217,6 +245,10 @@ def main(argv=None) -> int:
                 print(f"  in memory, {product}, {spec:10s}: {t:.3f} s = {t / (touched / bw):.2f}x the bound "
                       f"(median of 7 {t_med:.3f} s; {sum(nnz) / t / 1e6:.0f} M entries/s); max rel diff vs first "
                       f"{np.abs(img - ref).max() / np.abs(ref).max():.1e}")
+            if product == "columns":
+                k1, k2 = kernels_alone(mem, lights, 1), kernels_alone(mem, lights, 2)
+                print(f"  the kernels alone (lights prepared, no executor): {k1:.3f} s = {k1 / (touched / bw1):.2f}x "
+                      f"(1 thread), {k2:.3f} s = {k2 / (touched / bw2):.2f}x (2 threads)")
         for spec in ["threads:2", "processes:2"]:
             relight.dual(store, {keys[0]: lights[keys[0]]}, executor=spec)  # warm workers/caches
             t, img = timed(lambda spec=spec: relight.dual(store, lights, executor=spec), repeats=1)
