@@ -85,7 +85,7 @@ def normalise_lights(source, lights, *, check_finite: bool = True) -> dict[ViewK
         an array (n_keys, Hc, Wc[, C]) holding one pattern per view in ``keys()`` order
     check_finite : False leaves the NaN/inf check of the patterns to the caller (the
         dual checks them in the pass that prepares them for its product)
-    returns key → (Hc·Wc, C) float64
+    returns key → (Hc·Wc, C) float64 (a scalar weight as a read-only broadcast)
     """
     keys = source.keys()
     if isinstance(lights, Mapping):
@@ -115,7 +115,8 @@ def normalise_lights(source, lights, *, check_finite: bool = True) -> dict[ViewK
             w = float(value)
             if not math.isfinite(w):
                 raise ShapeError(f"weight {value!r} of view {key} is not finite")
-            out[key] = np.full((v.n_camera, c), w)
+            # one value seen n_camera times (a read-only broadcast: nothing to allocate or fill)
+            out[key] = np.broadcast_to(np.float64(w), (v.n_camera, c))
             continue
         p = as_pattern(value, v.camera_shape, name=light_name(key), check_finite=check_finite)
         if p.shape[2] not in (1, c):

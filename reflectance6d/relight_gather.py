@@ -221,7 +221,7 @@ def pad4(x: np.ndarray, scale: float = 1.0, dtype=np.float64, out: np.ndarray | 
     if x.ndim != 2 or not 1 <= x.shape[1] <= _LANES:
         raise ShapeError(f"expected (n, C ≤ {_LANES}), got {x.shape}")
     out = light_out(out, x.shape[0], dtype)
-    _fill4(np.ascontiguousarray(x, np.float64), float(scale), out)
+    _fill4(np.asarray(x, np.float64), float(scale), out)  # any strides (a broadcast is read in place)
     return out
 
 

@@ -280,10 +280,14 @@ def _nonzero_blocks(flat, block, out):  # pragma: no cover - compiled
 
 def nonzero_blocks(values: np.ndarray, block: int) -> np.ndarray:
     """(ceil(len / block),) bool: which consecutive runs of ``block`` items of the
-    flattened array hold a non-zero (each run's scan stops at its first one)."""
-    flat = np.ascontiguousarray(values).reshape(-1)
+    flattened array hold a non-zero (each run's scan stops at its first one). A
+    constant array (every stride 0: a broadcast scalar) is answered without a scan."""
     if block < 1:
         raise ShapeError(f"block={block} must be positive")
+    values = np.asarray(values)
+    if values.size and not any(values.strides):
+        return np.full(-(-values.size // block), bool(values.flat[0] != 0))
+    flat = np.ascontiguousarray(values).reshape(-1)
     out = np.zeros(-(-flat.shape[0] // block), bool)
     _nonzero_blocks(flat, int(block), out)
     return out

@@ -346,7 +346,7 @@ class PackedColumns:
         out : an (n_camera, 4) float32 C-contiguous array to fill (default: a new one
             with aligned rows, :func:`~reflectance6d.relight_gather.aligned4`)
         """
-        y = np.ascontiguousarray(y, np.float64)
+        y = np.asarray(y, np.float64)  # any strides (a broadcast scalar light is read in place)
         if y.ndim != 2 or not 1 <= y.shape[1] <= _LANES:
             raise ShapeError(f"{name}: expected (n, C ≤ {_LANES}), got {y.shape}")
         out = light_out(out, y.shape[0], np.float32)

@@ -302,3 +302,33 @@ def test_columns_tasks_add_in_place_only_where_the_executor_shares_memory(tmp_pa
         np.testing.assert_array_equal(relight.dual(mem, lights, product="columns", executor=ex), copied)
     by_rows = relight.dual(s, lights)
     assert np.abs(copied - by_rows).max() <= 1e-6 * np.abs(by_rows).max()
+
+
+def test_scalar_weights_are_lit_in_place_by_every_product(tmp_path, views):
+    """A scalar weight becomes a read-only broadcast (no per-pixel array is made); the
+    lit-block scan, both light conversions and the rows product read it as it is, and
+    every path gives the weighted sum of the views' uniform duals. A zero weight lights
+    nothing."""
+    s = FieldStore.create(tmp_path / "w.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
+    s.write_position(0, views[:2])
+    s.write_position(1, views[2:4])
+    s32 = FieldStore.create(tmp_path / "w32.r6d", projector_shape=PROJECTOR, channels=3, row_block=4,
+                            value_dtype="float32")
+    s32.write_position(0, views[:2])
+    s32.write_position(1, views[2:4])
+    weights = {(0, 0): 0.5, (0, 1): 2.0, (1, 0): 0.0, (1, 1): -1.25}
+    src = relight.as_source(s)
+    y = relight.normalise_lights(src, weights)
+    assert all(v.strides == (0, 0) and not v.flags.writeable for v in y.values())
+    active = relight._active_row_blocks(src, y)
+    assert not active[ViewKey(1, 0)].any() and active[ViewKey(0, 1)].all()
+    ref = sum(w * views[2 * p + v].dual(np.ones(views[0].camera_shape)) for (p, v), w in weights.items())
+    for field, products in [(s, ["rows"]), (MemorySource.from_store(s, transposed=True), ["columns", "rows"]),
+                            (MemorySource.from_store(s32, transposed=True), ["columns"])]:
+        for product in products:
+            for ex in ("serial", "threads:2"):
+                got = relight.dual(field, weights, product=product, executor=ex)
+                assert np.abs(got - ref).max() <= 2e-3 * np.abs(ref).max(), (product, ex)  # float16 values
+    # and the float32 field's columns (float64 gather) match its own views to rounding
+    got32 = relight.dual(MemorySource.from_store(s32, transposed=True), weights, product="columns")
+    assert np.abs(got32 - ref).max() <= 1e-6 * np.abs(ref).max()
