@@ -357,6 +357,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels for the common argument types."""
     indptr = np.array([0, 1], np.int64)
     x4 = pad4(np.zeros((1, 3)))
+    pad4(np.broadcast_to(1.0, (1, 3)))  # a scalar weight's light (read-only, any strides)
     for idx_dtype in (np.uint32, np.int32):
         idx = np.zeros(1, idx_dtype)
         for vdt in (np.float16, np.float32, np.float64):

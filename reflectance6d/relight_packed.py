@@ -403,4 +403,5 @@ def warm_up() -> None:
         pc = pack_columns(np.array([0, 1], np.int64), np.zeros(1, np.uint32), np.ones((1, c), np.float16), 1)
         x, _ = pc.light(np.ones((1, c)))
         pc.dual_into(x, np.zeros((1, c)), 0, 1)
+        pc.light(np.broadcast_to(1.0, (1, c)))  # a scalar weight's light (read-only, any strides)
 
