@@ -51,6 +51,11 @@ class BufferPool:
                 if len(spares) < self.per_kind and not any(s is a for s in spares):
                     spares.append(a)
 
+    def clear(self) -> None:
+        """Drop every spare (their memory goes once no one else holds them)."""
+        with self._lock:
+            self._spares.clear()
+
     @property
     def nbytes(self) -> int:
         """Bytes held in spares."""

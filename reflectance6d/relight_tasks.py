@@ -241,6 +241,10 @@ class MemorySource:
         earlier dual (contents undefined) or a new one with aligned rows."""
         return self._light_buffers.take((n, 4), dtype, lambda: aligned4(n, dtype))
 
+    def drop_spare_lights(self) -> None:
+        """Free the light arrays kept from the last dual (the next one makes new ones)."""
+        self._light_buffers.clear()
+
     def recycle_lights(self, lights: Mapping) -> None:
         """Keep the arrays of :func:`column_lights`'s result for the next dual (they must
         no longer be in use; read-only ones, e.g. unpickled from a worker, are dropped)."""

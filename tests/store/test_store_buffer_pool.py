@@ -102,6 +102,10 @@ def test_repeated_and_concurrent_duals_reuse_lights_without_mixing_them(tmp_path
     [t.join() for t in ts]
     assert all(close(img, refs[i]) for i in (2, 3) for img in results[i])
     assert mem._light_buffers.nbytes == n_spare  # two duals at once took 8 arrays; 4 (one per view) are kept
+    held = mem.nbytes
+    mem.drop_spare_lights()
+    assert mem.nbytes == held - n_spare and mem._light_buffers.nbytes == 0
+    assert close(relight.dual(mem, light_sets[3], product="columns"), refs[3])
 
 
 def test_light_buffers_of_the_wrong_kind_are_refused():
