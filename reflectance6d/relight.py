@@ -270,14 +270,20 @@ def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) 
         p = np.repeat(p, c, axis=2)
     ks = source.keys() if keys is None else [parse_key(k) for k in keys]
     views = {k: source.view(k) for k in ks}
-    out = {k: np.zeros((v.n_camera, c)) for k, v in views.items()}
     with open_executor(executor, preload=_PRELOAD) as ex:
         tasks = plan_tasks(source, ks, executor_workers(ex) * _tasks_per_worker(source))
         results = run_tasks(ex, primal_task, [(source, t, p) for t in tasks], label="relight primal", progress=progress)
+    out: dict[ViewKey, np.ndarray] = {}
     for r in results:
         for key, r0, r1, vals in r:
-            out[key][r0:r1] += vals
-    return {k: out[k].reshape(views[k].camera_shape + (c,)) for k in ks}
+            acc = out.get(key)
+            if acc is None and (r0, r1) == (0, views[key].n_camera) and vals.flags.writeable:
+                out[key] = vals  # a task's own array for all the view's rows: it becomes the sum
+                continue
+            if acc is None:
+                acc = out[key] = np.zeros((views[key].n_camera, c))
+            acc[r0:r1] += vals
+    return {k: out.get(k, np.zeros((views[k].n_camera, c))).reshape(views[k].camera_shape + (c,)) for k in ks}
 
 
 # ---------------------------------------------------------------------- lights

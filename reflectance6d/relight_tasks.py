@@ -481,7 +481,8 @@ def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
         grid = source.view(key).levels[level].grid
         gid = grid_id(grid)
         if gid not in means:
-            means[gid] = np.ascontiguousarray(grid.block_sums(pattern) / grid.block_areas()[:, None])
+            sums = grid.block_sums(pattern)
+            means[gid] = sums if grid.is_pixels else np.ascontiguousarray(sums / grid.block_areas()[:, None])
         ip, idx, dat, scale = source.rows(key, level, r0, r1)
         vals = matvec(ip, idx, dat, means[gid], order=_order(source, key, r0, r1))
         if scale != 1.0:

@@ -329,6 +329,8 @@ class BlockGrid:
         img = np.asarray(image, np.float64)
         if img.ndim == 2:
             img = img[:, :, None]
+        if self.is_pixels:  # one pixel per block: the image itself (reduceat would take ~40 ms at 1024×768)
+            return img.reshape(self.n_blocks, img.shape[2]).copy()
         s = np.add.reduceat(np.add.reduceat(img, self.y_edges[:-1], axis=0), self.x_edges[:-1], axis=1)
         return s.reshape(self.n_blocks, img.shape[2])
 

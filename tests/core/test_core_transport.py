@@ -89,3 +89,19 @@ def test_as_pattern_rejects_nan_and_wrong_shape():
 def test_block_grid_validation():
     with pytest.raises(ShapeError):
         BlockGrid(np.array([0, 2, 2]), np.array([0, 1]))
+
+
+def test_block_sums_on_the_pixel_grid_is_the_image_and_a_copy():
+    rng = np.random.default_rng(2)
+    img = rng.uniform(-1, 1, (6, 10, 3))
+    pix, coarse = BlockGrid.pixels((6, 10)), BlockGrid.uniform((6, 10), 3)
+    s = pix.block_sums(img)
+    np.testing.assert_array_equal(s, img.reshape(60, 3))
+    s[0, 0] = 99.0  # the caller's image is not aliased
+    assert img[0, 0, 0] != 99.0
+    np.testing.assert_array_equal(pix.block_sums(img[:, :, 0]), img[:, :, :1].reshape(60, 1))
+    # the general path: sums over each block, the same total
+    c = coarse.block_sums(img)
+    assert c.shape == (coarse.n_blocks, 3)
+    np.testing.assert_allclose(c.sum(0), img.reshape(-1, 3).sum(0), rtol=1e-12)
+    np.testing.assert_allclose(c[0], img[:3, :3].reshape(-1, 3).sum(0), rtol=1e-12)

@@ -70,6 +70,14 @@ def test_primal_store_equals_memory(stored, views):
         assert _rel(got[_key(k)], ref) < 1e-12
     grey = relight.primal(stored, pattern[:, :, 0], keys=[(1, 0)])
     assert _rel(grey[ViewKey(1, 0)], views[2].primal(pattern[:, :, 0])) < 1e-12
+    # in memory: one task per worker, so a task's array for a whole view becomes its
+    # image; split rows are summed into a new one; the same sums, the same order
+    mem = MemorySource.from_store(stored)
+    images = [relight.primal(mem, pattern, executor=ex) for ex in ("serial", "threads:2", "threads:5")]
+    for k in range(6):
+        assert _rel(images[0][_key(k)], views[k].primal(pattern)) < 1e-12
+        for other in images[1:]:
+            np.testing.assert_array_equal(other[_key(k)], images[0][_key(k)])
 
 
 @pytest.mark.parametrize("executor", ["processes:2", "dask-local:1"])
