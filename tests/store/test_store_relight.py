@@ -86,6 +86,9 @@ def test_process_and_dask_executors_give_the_same_image(stored, views, executor)
     lights = {_key(k): rng.uniform(0, 1, views[k].camera_shape + (3,)) for k in range(6)}
     serial = relight.dual(stored, lights)
     assert _rel(relight.dual(stored, lights, executor=executor), serial) < 1e-13
+    # scalar weights travel as read-only broadcasts: their slices pickle to the workers
+    weights = {_key(k): 0.5 + k for k in range(6)}
+    assert _rel(relight.area_light(stored, weights, executor=executor), relight.area_light(stored, weights)) < 1e-13
 
 
 def test_mirror_array_area_light_is_the_sum_of_its_16_point_lights(tmp_path):
