@@ -30,7 +30,8 @@ Prints, for the field store (pcodec, float16 values unless noted):
   floor of any product that reads every entry once, at this machine's read
   bandwidth, which is lower than its copy bandwidth counted in both directions);
 - for the columns, the kernels alone: what the call around them (lights, tasks,
-  output) adds is the difference.
+  output) adds is the difference;
+- the primal over the CSR, then over packed rows (``MemorySource.build_packed_rows``).
 """
 
 from __future__ import annotations
@@ -255,8 +256,14 @@ def main(argv=None) -> int:
             print(f"from the store, {spec:11s}: {t:.2f} s ({t / n_pos:.2f} s per position, decode included); "
                   f"max rel diff {np.abs(img - ref).max() / np.abs(ref).max():.1e}")
         pattern = rng.uniform(0, 1, proj + (3,))
-        t, _ = timed(lambda: relight.primal(mem, pattern, executor="threads:2"))
+        t, primal_ref = timed(lambda: relight.primal(mem, pattern, executor="threads:2"))
         print(f"primal of {n_pos} positions in memory, threads:2: {t:.3f} s")
+        held = mem.nbytes
+        t_pack, _ = timed(lambda: mem.build_packed_rows(), repeats=1)
+        t, got = timed(lambda: relight.primal(mem, pattern, executor="threads:2"))
+        diff = max(np.abs(got[k] - primal_ref[k]).max() / np.abs(primal_ref[k]).max() for k in got)
+        print(f"  over packed rows: {t:.3f} s (packing {t_pack / n_pos:.2f} s per position, "
+              f"+{(mem.nbytes - held) / 1e9:.2f} GB); max rel diff {diff:.1e}")
         t, _ = timed(lambda: relight.area_light(mem, executor="threads:2"))
         print(f"area light over all {n_pos} positions in memory, threads:2: {t:.3f} s")
         if args.keep:

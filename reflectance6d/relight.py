@@ -260,6 +260,10 @@ def primal(field, pattern, *, keys=None, executor=None, progress: bool = False) 
     """Camera images ``c_k = T_k p`` of every (selected) view → {key: (Hc, Wc, C) float64}.
 
     pattern : projector image (Hp, Wp[, C]) in linear units (1 = full intensity)
+
+    Sums are float64. In memory, levels whose rows were packed
+    (``MemorySource.from_store(..., packed_rows=True)``) form their products in float32
+    (relative error ≤ 10⁻⁵ of Σ|T||p|, far below float16's own 5·10⁻⁴), ~2× faster.
     """
     source = as_source(field)
     p = as_pattern(pattern, source.projector_shape, name="projector pattern")

@@ -24,6 +24,9 @@ inner loop (LLVM IR, :func:`_column_dot`) handles two entries per vector operati
 16-byte load of two records, the offset lanes masked off, one float16 → float32
 conversion of 8 lanes, two 16-byte loads of the light and one fused multiply-add.
 
+The same form serves the primal ``c = T p`` when built from the rows of the CSR
+(:func:`pack_rows`: rows in the columns' place, the pattern as the light).
+
 Precision: products are formed in float32 (the light is rounded to float32, relative
 error ≤ 6·10⁻⁸, far below the float16 values' own 5·10⁻⁴) and summed in float32 over at
 most :data:`CHUNK` entries of a column; those partial sums, the columns and all views
@@ -45,7 +48,7 @@ from numba.extending import intrinsic
 from .errors import ShapeError
 from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, light_out
 
-__all__ = ["PackedColumns", "pack_columns", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
+__all__ = ["PackedColumns", "pack_columns", "pack_rows", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
 CHUNK = 64  # records summed in float32 before the float64 accumulator takes them
 MAX_OFFSET = 0xFFFF  # largest camera-pixel offset from a segment's base
@@ -397,6 +400,58 @@ def pack_columns(t_ptr: np.ndarray, t_idx: np.ndarray, t_val: np.ndarray, n_came
     return PackedColumns(offsets, stream, int(t_val.shape[1]), int(n_camera))
 
 
+@numba.njit(cache=True, nogil=True)
+def _sorted_rows(indptr, indices, values):  # pragma: no cover - compiled
+    """Copies of (indices, values (nnz, C) any dtype) with every row's entries in
+    ascending index order."""
+    idx = indices.copy()
+    val = values.copy()
+    for r in range(indptr.shape[0] - 1):
+        a, b = indptr[r], indptr[r + 1]
+        ascending = True
+        for q in range(a + 1, b):
+            if indices[q] < indices[q - 1]:
+                ascending = False
+                break
+        if ascending:
+            continue
+        order = np.argsort(indices[a:b], kind="mergesort")
+        for t in range(b - a):
+            idx[a + t] = indices[a + order[t]]
+            val[a + t] = values[a + order[t]]
+    return idx, val
+
+
+def pack_rows(indptr: np.ndarray, indices: np.ndarray, values: np.ndarray, n_cols: int) -> PackedColumns:
+    """A CSR (n rows × n_cols) → packed by rows, for ``T x`` through
+    :meth:`PackedColumns.dual_into` (rows play the columns' part; the "light" is x, of
+    length n_cols). Rows need not be sorted (a sorted copy is made only of the rows
+    that are not); an index repeated within a row raises ShapeError.
+
+    indptr (n + 1,) int64; indices (nnz,) 32-bit; values (nnz, C ≤ 3) float16.
+    """
+    if indices.dtype.kind not in "ui" or indices.dtype.itemsize != 4:
+        raise ShapeError(f"expected 32-bit indices, got {indices.dtype}")
+    if indices.dtype.kind == "i" and indices.size and int(indices.min()) < 0:
+        raise ShapeError("negative column index")
+    if not packable(values):
+        raise ShapeError(f"only float16 values with 1..{_CHANNELS} channels pack, got {values.dtype} {values.shape}")
+    idx = indices.view(np.uint32)
+    if not _rows_ascending(indptr, idx):
+        idx, bits = _sorted_rows(indptr, idx, np.ascontiguousarray(values).view(np.uint16))  # numba has no float16
+        values = bits.view(np.float16)
+    return pack_columns(np.asarray(indptr, np.int64), idx, values, int(n_cols))
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows_ascending(indptr, indices):  # pragma: no cover - compiled
+    for r in range(indptr.shape[0] - 1):
+        for q in range(indptr[r] + 1, indptr[r + 1]):
+            if indices[q] < indices[q - 1]:
+                return False
+    return True
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the packing and product kernels."""
     for c in (1, 3):
@@ -404,4 +459,5 @@ def warm_up() -> None:
         x, _ = pc.light(np.ones((1, c)))
         pc.dual_into(x, np.zeros((1, c)), 0, 1)
         pc.light(np.broadcast_to(1.0, (1, c)))  # a scalar weight's light (read-only, any strides)
+        pack_rows(np.array([0, 2], np.int64), np.array([1, 0], np.uint32), np.ones((2, c), np.float16), 2)
 

@@ -38,7 +38,7 @@ from .errors import ConfigError, ShapeError, StoreError
 from .executors import open_executor, run_tasks
 from .relight_gather import TransposedColumns, aligned4, transpose
 from .relight_kernels import matvec, rmatvec_into, tile_order
-from .relight_packed import PackedColumns, pack_columns, packable
+from .relight_packed import PackedColumns, pack_columns, pack_rows, packable
 from .store_layout import ViewKey, parse_key
 from .transport import BlockGrid, Transport
 
@@ -125,6 +125,11 @@ class StoreSource:
             raise StoreError(f"view {key} level {level}: column {int(idx.max())} outside {lv.grid.n_blocks} blocks (damaged store?)")
         return ip, idx, dat, lv.value_scale
 
+    def packed_rows(self, key, level: int) -> None:
+        """None: a store's rows are read and multiplied as CSR (see
+        :meth:`MemorySource.packed_rows`)."""
+        return None
+
 
 class MemorySource:
     """Views held in memory: ``{ViewKey: [(grid, indptr, indices, values, scale), ...levels]}``
@@ -139,6 +144,7 @@ class MemorySource:
         self._meta = {}
         self._columns: dict[tuple[ViewKey, int], PackedColumns | TransposedColumns] = {}
         self._column_plans: dict[tuple, list] = {}
+        self._packed_rows: dict[tuple[ViewKey, int], PackedColumns | None] = {}  # None: not packable
         # the column forms' lights of the last dual, for the next (one per view and form type)
         self._light_buffers = BufferPool(per_kind=len(views))
         for key, levels in views.items():
@@ -182,13 +188,14 @@ class MemorySource:
         return cls(views, projector_shape=proj, channels=channels, camera_shapes=shapes, row_block=row_block)
 
     @classmethod
-    def from_store(cls, store, keys=None, *, transposed: bool = False, progress: bool = False,
-                   workers: int | None = None) -> "MemorySource":
+    def from_store(cls, store, keys=None, *, transposed: bool = False, packed_rows: bool = False,
+                   progress: bool = False, workers: int | None = None) -> "MemorySource":
         """Load views of a field into memory, values kept in the stored dtype (float16
         stays 2 bytes per value), for fast repeated relighting.
 
         transposed : also build the transposed matrices the dual uses now
             (:meth:`build_transposed`) instead of at the first dual.
+        packed_rows : also pack the rows for the primal (:meth:`build_packed_rows`).
         workers : threads that read (and transpose) views side by side (default: one
             per CPU, at most 8; 1 = in this thread). The compiled transposes release
             the GIL: 4 full-size positions transposed in 1.1–1.35 s on 2 threads
@@ -212,6 +219,8 @@ class MemorySource:
                   camera_shapes=shapes, row_block=store.row_block)
         if transposed:
             src.build_transposed(progress=progress, workers=workers)
+        if packed_rows:
+            src.build_packed_rows(progress=progress, workers=workers)
         return src
 
     def keys(self) -> list[ViewKey]:
@@ -230,11 +239,12 @@ class MemorySource:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held: the CSR arrays, any transposed copies built so far and the spare
-        light buffers a dual by columns leaves for the next (16 B per camera pixel and
-        view for float16 fields)."""
+        """Bytes held: the CSR arrays, any transposed copies and packed rows built so far
+        and the spare light buffers a dual by columns leaves for the next (16 B per
+        camera pixel and view for float16 fields)."""
         csr = sum(a.nbytes for lvs in self._views.values() for (_g, *arrs, _s) in lvs for a in arrs)
-        return csr + sum(c.nbytes for c in self._columns.values()) + self._light_buffers.nbytes
+        packed = sum(r.nbytes for r in self._packed_rows.values() if r is not None)
+        return csr + sum(c.nbytes for c in self._columns.values()) + packed + self._light_buffers.nbytes
 
     def light_buffer(self, n: int, dtype) -> np.ndarray:
         """An (n, 4) ``dtype`` array for a column form's light: a spare left by an
@@ -288,6 +298,30 @@ class MemorySource:
 
     def scale(self, key, level: int) -> float:
         return float(self._views[parse_key(key)][level][4])
+
+    def packed_rows(self, key, level: int) -> PackedColumns | None:
+        """Level ``level`` of view ``key`` with its rows packed for the primal, if
+        :meth:`build_packed_rows` packed it (else None: the primal multiplies the CSR).
+        The packed form of :mod:`reflectance6d.relight_packed` serves rows as well as
+        columns: its product ``Σ_j T[i, j] · p[j]`` over row i is the primal's."""
+        return self._packed_rows.get((parse_key(key), int(level)))
+
+    def build_packed_rows(self, keys=None, *, progress: bool = False, workers: int | None = None) -> None:
+        """Pack the rows of the given views' float16 levels (≤ 3 channels) for the
+        primal (:func:`~reflectance6d.relight_packed.pack_rows`): ~8.5 B per entry more
+        memory; the primal then forms float32 products (≤ 10⁻⁵ of Σ|T||p|,
+        as the packed dual) about twice as fast as the float64 CSR product, which the
+        other levels keep. ``workers`` as in :meth:`from_store`."""
+        ks = self.keys() if keys is None else [parse_key(k) for k in keys]
+        _threaded("pack rows", lambda key: [self._pack_rows(key, li) for li in range(len(self._views[key]))],
+                  ks, workers, progress)
+
+    def _pack_rows(self, key: ViewKey, level: int) -> None:
+        k = (key, level)
+        if k in self._packed_rows:
+            return
+        grid, indptr, indices, values, _scale = self._views[key][level]
+        self._packed_rows[k] = pack_rows(indptr, indices, values, grid.n_blocks) if packable(values) else None
 
 
 _MAX_LOAD_THREADS = 8  # default cap: each view in flight also holds its transpose's temporaries
@@ -470,12 +504,15 @@ def dual_task(source, items: list[tuple]) -> dict[str, np.ndarray]:
 
 
 def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
-    """``T_l x_l`` for every item, x_l the pattern's block means on level l's grid.
+    """``T_l x_l`` for every item, x_l the pattern's block means on level l's grid: over
+    the level's packed rows where the source has them (:meth:`MemorySource.packed_rows`),
+    else over its CSR.
 
     items : ``(key, level, r0, r1)``; pattern (Hp, Wp, C) float64
     returns ``[(key, r0, r1, values (r1 - r0, C) float64), ...]``
     """
     means: dict[str, np.ndarray] = {}
+    packed_means: dict[str, tuple] = {}  # grid → the means as packed rows read them
     out = []
     for key, level, r0, r1 in items:
         grid = source.view(key).levels[level].grid
@@ -483,6 +520,15 @@ def primal_task(source, items: list[tuple], pattern: np.ndarray) -> list[tuple]:
         if gid not in means:
             sums = grid.block_sums(pattern)
             means[gid] = sums if grid.is_pixels else np.ascontiguousarray(sums / grid.block_areas()[:, None])
+        packed = source.packed_rows(key, level)
+        if packed is not None:
+            if gid not in packed_means:
+                packed_means[gid] = packed.light(means[gid], name="projector pattern")
+            x, factor = packed_means[gid]
+            vals = np.zeros((r1 - r0, packed.channels))
+            packed.dual_into(x, vals, r0, r1, scale=source.scale(key, level) * factor)
+            out.append((key, r0, r1, vals))
+            continue
         ip, idx, dat, scale = source.rows(key, level, r0, r1)
         vals = matvec(ip, idx, dat, means[gid], order=_order(source, key, r0, r1))
         if scale != 1.0:

@@ -11,7 +11,7 @@ from reflectance6d import relight
 from reflectance6d.errors import ShapeError
 from reflectance6d.executors import SerialExecutor, shares_memory
 from reflectance6d.relight_gather import TransposedColumns, transpose
-from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, PackedColumns, pack_columns, packable
+from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, PackedColumns, pack_columns, pack_rows, packable
 from reflectance6d.relight_tasks import MemorySource
 from reflectance6d.store import FieldStore, ViewKey
 
@@ -332,3 +332,73 @@ def test_scalar_weights_are_lit_in_place_by_every_product(tmp_path, views):
     # and the float32 field's columns (float64 gather) match its own views to rounding
     got32 = relight.dual(MemorySource.from_store(s32, transposed=True), weights, product="columns")
     assert np.abs(got32 - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_packed_rows_sort_what_is_unsorted_and_multiply_like_the_csr():
+    """pack_rows packs a CSR by rows (the packed form's product over a row is T x);
+    rows out of order are sorted in a copy, the caller's arrays are left alone."""
+    n, m = 200, 70
+    indptr, indices, values = _random_csr(n, m, 0.25, 3, seed=21)
+    shuffled_idx, shuffled_val = indices.copy(), values.copy()
+    rng = np.random.default_rng(22)
+    for r in range(0, n, 3):  # every third row reversed or shuffled
+        a, b = indptr[r], indptr[r + 1]
+        perm = rng.permutation(b - a)
+        shuffled_idx[a:b], shuffled_val[a:b] = indices[a:b][perm], values[a:b][perm]
+    before = shuffled_idx.copy()
+    packed = pack_rows(indptr, shuffled_idx.astype(np.int32), shuffled_val, m)
+    np.testing.assert_array_equal(shuffled_idx, before)
+    np.testing.assert_array_equal(packed.stream, pack_rows(indptr, indices, values, m).stream)
+    x = rng.uniform(-1, 1, (m, 3))
+    ref, mag = [], []
+    for c in range(3):
+        t = sp.csr_matrix((values[:, c].astype(np.float64), indices, indptr), shape=(n, m))
+        ref.append(t @ x[:, c])
+        mag.append(abs(t) @ np.abs(x[:, c]))
+    ref, mag = np.stack(ref, 1), np.stack(mag, 1)
+    light, factor = packed.light(x)
+    out = np.zeros((n, 3))
+    packed.dual_into(light, out, 0, n, scale=factor)
+    assert np.all(np.abs(out - ref) <= 1e-6 * mag + 1e-300)
+    dup = indices.copy()
+    r = int(np.argmax(np.diff(indptr) >= 2))
+    dup[indptr[r] + 1] = dup[indptr[r]]
+    with pytest.raises(ShapeError, match="not strictly ascending"):
+        pack_rows(indptr, dup, values, m)
+    with pytest.raises(ShapeError, match="negative"):
+        pack_rows(indptr, np.full(indices.size, -1, np.int32), values, m)
+    with pytest.raises(ShapeError, match="float16"):
+        pack_rows(indptr, indices, values.astype(np.float32), m)
+    with pytest.raises(ShapeError, match="32-bit"):
+        pack_rows(indptr, indices.astype(np.int64), values, m)
+
+
+def test_primal_over_packed_rows_matches_the_csr_product(tmp_path, views):
+    """A MemorySource with packed rows gives every float16 level's primal from them
+    (float32 products), equal to the CSR's to float32 rounding; the same for any
+    executor; float32 levels keep the CSR; the packed rows count in nbytes."""
+    s = FieldStore.create(tmp_path / "r.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
+    s.write_position(0, views[:2])
+    s.write_position(1, views[2:4])
+    pattern = np.random.default_rng(23).uniform(0, 1, PROJECTOR + (3,))
+    plain = MemorySource.from_store(s)
+    ref = relight.primal(plain, pattern)
+    packed = MemorySource.from_store(s, packed_rows=True)
+    keys = packed.keys()
+    forms = [packed.packed_rows(k, l) for k in keys for l in range(2)]
+    assert all(isinstance(f, PackedColumns) for f in forms)
+    assert plain.packed_rows(keys[0], 0) is None and relight.as_source(s).packed_rows(keys[0], 0) is None
+    assert packed.nbytes - plain.nbytes == sum(f.nbytes for f in forms)
+    images = [relight.primal(packed, pattern, executor=ex) for ex in ("serial", "threads:2", "threads:5")]
+    for k in keys:
+        assert np.abs(images[0][k] - ref[k]).max() <= 1e-6 * np.abs(ref[k]).max()
+        for other in images[1:]:
+            np.testing.assert_array_equal(other[k], images[0][k])  # each row's sum is its own
+    s32 = FieldStore.create(tmp_path / "r32.r6d", projector_shape=PROJECTOR, channels=3, row_block=4,
+                            value_dtype="float32")
+    s32.write_position(0, views[:2])
+    m32 = MemorySource.from_store(s32, packed_rows=True)
+    assert m32.packed_rows(m32.keys()[0], 0) is None
+    got = relight.primal(m32, pattern)
+    for i, k in enumerate(m32.keys()):
+        assert np.abs(got[k] - views[i].primal(pattern)).max() <= 1e-12 * np.abs(got[k]).max()
