@@ -436,20 +436,25 @@ def pack_rows(indptr: np.ndarray, indices: np.ndarray, values: np.ndarray, n_col
         raise ShapeError("negative column index")
     if not packable(values):
         raise ShapeError(f"only float16 values with 1..{_CHANNELS} channels pack, got {values.dtype} {values.shape}")
+    indptr = np.asarray(indptr, np.int64)
     idx = indices.view(np.uint32)
-    if not _rows_ascending(indptr, idx):
+    if _first_unordered_row(indptr, idx, False) >= 0:
         idx, bits = _sorted_rows(indptr, idx, np.ascontiguousarray(values).view(np.uint16))  # numba has no float16
         values = bits.view(np.float16)
-    return pack_columns(np.asarray(indptr, np.int64), idx, values, int(n_cols))
+    r = _first_unordered_row(indptr, idx, True)
+    if r >= 0:
+        raise ShapeError(f"row {r}: a column index appears twice (not a canonical CSR)")
+    return pack_columns(indptr, idx, values, int(n_cols))
 
 
 @numba.njit(cache=True, nogil=True)
-def _rows_ascending(indptr, indices):  # pragma: no cover - compiled
+def _first_unordered_row(indptr, indices, strict):  # pragma: no cover - compiled
+    """The first row whose indices descend somewhere (or, ``strict``, do not ascend), or -1."""
     for r in range(indptr.shape[0] - 1):
         for q in range(indptr[r] + 1, indptr[r + 1]):
-            if indices[q] < indices[q - 1]:
-                return False
-    return True
+            if indices[q] < indices[q - 1] or (strict and indices[q] == indices[q - 1]):
+                return r
+    return -1
 
 
 def warm_up() -> None:

@@ -363,7 +363,7 @@ def test_packed_rows_sort_what_is_unsorted_and_multiply_like_the_csr():
     dup = indices.copy()
     r = int(np.argmax(np.diff(indptr) >= 2))
     dup[indptr[r] + 1] = dup[indptr[r]]
-    with pytest.raises(ShapeError, match="not strictly ascending"):
+    with pytest.raises(ShapeError, match=f"row {r}: a column index appears twice"):
         pack_rows(indptr, dup, values, m)
     with pytest.raises(ShapeError, match="negative"):
         pack_rows(indptr, np.full(indices.size, -1, np.int32), values, m)
