@@ -63,6 +63,9 @@ log = logging.getLogger(__name__)
 #: ports ur-rtde 1.6.5 uses (none can be changed for the control client)
 UR_PORTS = {"rtde": 30004, "dashboard": 29999, "script": 30003}
 _ROBOT_MODE_RUNNING = 7
+#: two consecutive stream samples this close count as the arm at rest: a tenth of what
+#: a resumed or confirmed position must match (``capture.run.RESUME_TOLERANCE``)
+REST_TOLERANCE = {"position_m": 1e-5, "rotation_rad": 1e-4}
 _RECEIVE_VARIABLES = [
     "timestamp", "actual_TCP_pose", "actual_q", "robot_mode", "safety_mode", "runtime_state",
     "safety_status_bits",
@@ -422,8 +425,15 @@ class URRobot(Positioner):
 
     # -- Positioner -----------------------------------------------------------------
     def reading(self) -> np.ndarray:
-        st = self._healthy_status("reading")
-        return np.asarray(st["tcp"], np.float64)
+        """The TCP pose (6,) from a stream sample newer than the first one this call sees:
+        a controller that vanished sends none, so its last pose is never taken for a
+        live one (the stall check then fails the call within ``stall_timeout_s``)."""
+        first = self._healthy_status("reading")
+        while True:
+            time.sleep(self.settings.poll_interval_s)
+            st = self._healthy_status("reading")
+            if st["timestamp"] > first["timestamp"]:
+                return np.asarray(st["tcp"], np.float64)
 
     def base_from_tcp(self, reading: np.ndarray) -> np.ndarray:
         return pose_from_rotvec(reading)
@@ -494,7 +504,7 @@ class URRobot(Positioner):
                 self._halt(why)
                 raise DeviceTimeoutError(why)
             time.sleep(s.poll_interval_s)
-        st = self._healthy_status(f"reading after {what}")
+        st = self._stream_at_rest(what)
         reading = np.asarray(st["tcp"], np.float64)
         if not self._arrived(reading, target):
             why = f"after {what} the TCP reads {reading.tolist()}, outside the arrival tolerance"
@@ -502,6 +512,28 @@ class URRobot(Positioner):
             raise DeviceError(why)
         log.info("UR arrived in %.2f s at %s", time.monotonic() - t0, np.round(reading, 6).tolist())
         return reading
+
+    def _stream_at_rest(self, what: str) -> dict:
+        """A status whose TCP agrees with the stream's sample before it (an older one:
+        the stream moved on in between) within :data:`REST_TOLERANCE`. isSteady answers
+        from the controller at once, while the stream's latest sample can predate the
+        end of the motion: the pose read right after it may be a few milliseconds old."""
+        s = self.settings
+        t0 = time.monotonic()
+        prev = self._healthy_status(f"reading after {what}")
+        while True:
+            time.sleep(s.poll_interval_s)
+            st = self._healthy_status(f"reading after {what}")
+            if st["timestamp"] > prev["timestamp"]:
+                a, b = np.asarray(prev["tcp"], np.float64), np.asarray(st["tcp"], np.float64)
+                if (np.linalg.norm(a[:3] - b[:3]) <= REST_TOLERANCE["position_m"]
+                        and rotation_angle_between(a[3:6], b[3:6]) <= REST_TOLERANCE["rotation_rad"]):
+                    return st
+                prev = st
+            if time.monotonic() - t0 > s.settle_timeout_s:
+                why = f"the TCP readings did not come to rest within {s.settle_timeout_s:g} s after {what}"
+                self._halt(why)
+                raise DeviceTimeoutError(why)
 
     def _arrived(self, tcp: np.ndarray, target: np.ndarray) -> bool:
         s = self.settings
