@@ -51,6 +51,7 @@ import numpy as np
 from .errors import SchemaError, ShapeError, StoreError
 from .store_commit import (
     MARKER_FORMAT,
+    _fsync_dir,
     digest,
     fsync_tree,
     new_write_id,
@@ -159,6 +160,9 @@ class PixelReflectance:
         return out.reshape(self.projector_shape + (self.matrix.channels,))
 
 
+_STALE_CREATE_S = 60.0  # a field's creation takes milliseconds: an older half-made one was interrupted
+
+
 class FieldStore:
     """A reflectance field on disk. Make one with :meth:`create` or :meth:`open`."""
 
@@ -215,13 +219,8 @@ class FieldStore:
             raise ConfigError(f"compression {compression!r} is not one of {COMPRESSIONS}")
         if int(row_block) < 1 or int(chunk_entries) < 1:
             raise ShapeError(f"row_block={row_block} and chunk_entries={chunk_entries} must be >= 1")
-        if path.exists():
-            if not overwrite and (not path.is_dir() or any(path.iterdir())):
-                raise StoreError(f"{str(path)!r} already exists; open it, or pass overwrite=True to replace it")
-            if path.is_dir():
-                remove_tree(path)
-            else:
-                path.unlink()
+        if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
+            raise StoreError(f"{str(path)!r} already exists; open it, or pass overwrite=True to replace it")
         attrs = {
             "format": FORMAT,
             "schema_version": SCHEMA_VERSION,
@@ -234,11 +233,31 @@ class FieldStore:
             "created_utc": _utc_now(),
             "meta": to_plain(meta or {}, where="meta"),
         }
-        path.mkdir(parents=True)
-        store = zarr.storage.LocalStore(str(path))
-        zarr.open_group(store=store, mode="w", zarr_format=3, attributes={ATTRS_KEY: attrs})
-        zarr.open_group(store=store, path="positions", mode="w", zarr_format=3)
-        read_root_attrs(path)  # what was written reads back as a field
+        # built beside its place and renamed into it: a writer killed meanwhile leaves no
+        # half-made field at ``path`` (only a hidden sibling, removed by the next create)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in path.parent.glob(f".{path.name}.creating-*"):
+            if time.time() - stale.stat().st_mtime > _STALE_CREATE_S:  # not another writer's, in progress
+                remove_tree(stale)
+        tmp = path.parent / f".{path.name}.creating-{new_write_id()}"
+        tmp.mkdir()
+        try:
+            store = zarr.storage.LocalStore(str(tmp))
+            zarr.open_group(store=store, mode="w", zarr_format=3, attributes={ATTRS_KEY: attrs})
+            zarr.open_group(store=store, path="positions", mode="w", zarr_format=3)
+            read_root_attrs(tmp)  # what was written reads back as a field
+            if durable:
+                fsync_tree(tmp)
+            if path.is_dir():
+                remove_tree(path)  # empty, or overwrite=True
+            elif path.exists():
+                path.unlink()
+            os.rename(tmp, path)
+        except BaseException:
+            remove_tree(tmp)
+            raise
+        if durable:
+            _fsync_dir(path.parent)
         return cls(path, attrs, writable=True, durable=durable)
 
     @classmethod

@@ -56,6 +56,44 @@ def test_create_refuses_to_overwrite(store):
         FieldStore.create(store.path, projector_shape=PROJECTOR)
 
 
+def test_an_interrupted_create_leaves_no_field_and_the_next_create_succeeds(tmp_path, monkeypatch):
+    """A field is built in a hidden sibling and renamed into place: a creation that dies
+    half-way (here: the positions group fails) leaves nothing at the path, so a rerun's
+    open_or_create creates it; a sibling left by a killed writer is removed once stale,
+    a fresh one (another writer's, in progress) is left alone."""
+    import os
+    import time
+
+    import reflectance6d.store as store_mod
+
+    path = tmp_path / "runs" / "f.r6d"
+    real = zarr.open_group
+
+    def dies_on_positions(*args, **kwargs):
+        if kwargs.get("path") == "positions":
+            raise KeyboardInterrupt("killed")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(zarr, "open_group", dies_on_positions)
+    with pytest.raises(KeyboardInterrupt):
+        FieldStore.create(path, projector_shape=PROJECTOR)
+    monkeypatch.setattr(zarr, "open_group", real)
+    assert not path.exists() and list(path.parent.iterdir()) == []
+    stale = path.parent / ".f.r6d.creating-old"
+    fresh = path.parent / ".f.r6d.creating-new"
+    for d in (stale, fresh):
+        d.mkdir()
+        (d / "zarr.json").write_text("{}")
+    old = time.time() - 2 * store_mod._STALE_CREATE_S
+    os.utime(stale, (old, old))
+    s = FieldStore.open_or_create(path, projector_shape=PROJECTOR, channels=3)
+    assert s.positions() == [] and FieldStore.open(path).projector_shape == PROJECTOR
+    assert sorted(p.name for p in path.parent.iterdir()) == [".f.r6d.creating-new", "f.r6d"]
+    # overwrite replaces a field in one rename too
+    FieldStore.create(path, projector_shape=(6, 8), overwrite=True)
+    assert FieldStore.open(path).projector_shape == (6, 8)
+
+
 @pytest.mark.parametrize(
     "make, exc, message",
     [
