@@ -325,6 +325,11 @@ class _Stream:
         return lag
 
 
+def _poses_within(a: np.ndarray, b: np.ndarray, position_m: float, rotation_rad: float) -> bool:
+    """Two (6,) poses (position, rotation vector) within these distances of each other."""
+    return bool(np.linalg.norm(a[:3] - b[:3]) <= position_m and rotation_angle_between(a[3:6], b[3:6]) <= rotation_rad)
+
+
 class URRobot(Positioner):
     """A UR arm through ur-rtde. See the module docstring for the safety sequence.
 
@@ -425,13 +430,16 @@ class URRobot(Positioner):
 
     # -- Positioner -----------------------------------------------------------------
     def reading(self) -> np.ndarray:
+        return self._fresh_tcp("reading")
+
+    def _fresh_tcp(self, before: str) -> np.ndarray:
         """The TCP pose (6,) from a stream sample newer than the first one this call sees:
         a controller that vanished sends none, so its last pose is never taken for a
         live one (the stall check then fails the call within ``stall_timeout_s``)."""
-        first = self._healthy_status("reading")
+        first = self._healthy_status(before)
         while True:
             time.sleep(self.settings.poll_interval_s)
-            st = self._healthy_status("reading")
+            st = self._healthy_status(before)
             if st["timestamp"] > first["timestamp"]:
                 return np.asarray(st["tcp"], np.float64)
 
@@ -504,8 +512,7 @@ class URRobot(Positioner):
                 self._halt(why)
                 raise DeviceTimeoutError(why)
             time.sleep(s.poll_interval_s)
-        st = self._stream_at_rest(what)
-        reading = np.asarray(st["tcp"], np.float64)
+        reading = self._reading_at_rest(what)
         if not self._arrived(reading, target):
             why = f"after {what} the TCP reads {reading.tolist()}, outside the arrival tolerance"
             self._halt(why)
@@ -513,32 +520,27 @@ class URRobot(Positioner):
         log.info("UR arrived in %.2f s at %s", time.monotonic() - t0, np.round(reading, 6).tolist())
         return reading
 
-    def _stream_at_rest(self, what: str) -> dict:
-        """A status whose TCP agrees with the stream's sample before it (an older one:
-        the stream moved on in between) within :data:`REST_TOLERANCE`. isSteady answers
-        from the controller at once, while the stream's latest sample can predate the
-        end of the motion: the pose read right after it may be a few milliseconds old."""
+    def _reading_at_rest(self, what: str) -> np.ndarray:
+        """A fresh TCP pose (6,) that agrees with the fresh one read before it within
+        :data:`REST_TOLERANCE`. isSteady answers from the controller at once, while the
+        stream's latest sample can predate the end of the motion: the pose read right
+        after it may be a few milliseconds old."""
         s = self.settings
         t0 = time.monotonic()
-        prev = self._healthy_status(f"reading after {what}")
+        prev = self._fresh_tcp(f"reading after {what}")
         while True:
-            time.sleep(s.poll_interval_s)
-            st = self._healthy_status(f"reading after {what}")
-            if st["timestamp"] > prev["timestamp"]:
-                a, b = np.asarray(prev["tcp"], np.float64), np.asarray(st["tcp"], np.float64)
-                if (np.linalg.norm(a[:3] - b[:3]) <= REST_TOLERANCE["position_m"]
-                        and rotation_angle_between(a[3:6], b[3:6]) <= REST_TOLERANCE["rotation_rad"]):
-                    return st
-                prev = st
+            tcp = self._fresh_tcp(f"reading after {what}")
+            if _poses_within(prev, tcp, REST_TOLERANCE["position_m"], REST_TOLERANCE["rotation_rad"]):
+                return tcp
             if time.monotonic() - t0 > s.settle_timeout_s:
                 why = f"the TCP readings did not come to rest within {s.settle_timeout_s:g} s after {what}"
                 self._halt(why)
                 raise DeviceTimeoutError(why)
+            prev = tcp
 
     def _arrived(self, tcp: np.ndarray, target: np.ndarray) -> bool:
         s = self.settings
-        return bool(np.linalg.norm(tcp[:3] - target[:3]) <= s.position_tolerance_m
-                    and rotation_angle_between(tcp[3:6], target[3:6]) <= s.rotation_tolerance_rad)
+        return _poses_within(tcp, target, s.position_tolerance_m, s.rotation_tolerance_rad)
 
     def _safe_status(self) -> dict | None:
         try:
