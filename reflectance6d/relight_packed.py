@@ -47,6 +47,7 @@ from numba.extending import intrinsic
 
 from .errors import ShapeError
 from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, light_out
+from .transport import check_finite_values
 
 __all__ = ["PackedColumns", "pack_columns", "pack_rows", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
 
@@ -354,8 +355,8 @@ class PackedColumns:
             raise ShapeError(f"{name}: expected (n, C ≤ {_LANES}), got {y.shape}")
         out = light_out(out, y.shape[0], np.float32)
         top = int(_fill4_peak(y, y.view(np.uint64), out)) if y.size else 0
-        if top >= _NON_FINITE:
-            raise ShapeError(f"{name} contains {int(np.sum(~np.isfinite(y)))} NaN or infinite values")
+        if top >= _NON_FINITE:  # a NaN or inf is there: the shared check raises, naming it
+            check_finite_values(y, name)
         peak = float(np.array([top], np.uint64).view(np.float64)[0])
         if peak == 0.0 or _UNSCALED_PEAK[0] <= peak <= _UNSCALED_PEAK[1]:
             return out, 1.0
