@@ -24,6 +24,14 @@ def _packed(indptr, indices, values, n_cols):
         indptr, indices, values, n_cols, n)
 
 
+def _field(path, views, positions=2, value_dtype="float16"):
+    """A field of ``positions`` positions of two views each (views[2k], views[2k + 1])."""
+    s = FieldStore.create(path, projector_shape=PROJECTOR, channels=3, row_block=4, value_dtype=value_dtype)
+    for k in range(positions):
+        s.write_position(k, views[2 * k : 2 * k + 2])
+    return s
+
+
 def _random_csr(n, m, density, channels, seed):
     rng = np.random.default_rng(seed)
     mat = sp.random(n, m, density=density, random_state=seed, format="csr")
@@ -211,8 +219,7 @@ def test_non_finite_lights_are_named_by_both_column_forms(bad):
 def test_dual_by_columns_and_by_rows_reject_a_non_finite_light(tmp_path, views):
     """The dual defers the NaN/inf check to its product: by columns the pass preparing
     the lights makes it, by rows a check before the tasks; both name the view."""
-    s = FieldStore.create(tmp_path / "n.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
-    s.write_position(0, views[:2])
+    s = _field(tmp_path / "n.r6d", views, positions=1)
     mem = MemorySource.from_store(s, transposed=True)
     lights = {k: np.ones(views[0].camera_shape + (3,)) for k in mem.keys()}
     lights[ViewKey(0, 1)][3, 4, 1] = np.nan
@@ -251,9 +258,7 @@ def test_float16_field_in_memory_packs_and_relights_like_the_store(tmp_path, vie
     """A float16 field loaded with its transposes holds them packed (8 B per entry plus
     one header per column and segment); its dual by columns equals the rows product on
     the store within float32 rounding of the float16 values."""
-    s = FieldStore.create(tmp_path / "h.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
-    s.write_position(0, views[:2])
-    s.write_position(1, views[2:4])
+    s = _field(tmp_path / "h.r6d", views)
     mem = MemorySource.from_store(s)
     csr_bytes = mem.nbytes
     mem.build_transposed()
@@ -289,9 +294,7 @@ def test_columns_tasks_add_in_place_only_where_the_executor_shares_memory(tmp_pa
     """Serial and thread executors let each task add its block range into the dual's
     own output; any other executor gets copies back; the images are bit for bit equal,
     for the pixel grid and for a coarse level's (upsampled) blocks."""
-    s = FieldStore.create(tmp_path / "p.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
-    s.write_position(0, views[:2])
-    s.write_position(1, views[2:4])
+    s = _field(tmp_path / "p.r6d", views)
     mem = MemorySource.from_store(s, transposed=True)
     assert {lv.grid.is_pixels for k in mem.keys() for lv in mem.view(k).levels} == {True, False}
     rng = np.random.default_rng(9)
@@ -309,13 +312,8 @@ def test_scalar_weights_are_lit_in_place_by_every_product(tmp_path, views):
     lit-block scan, both light conversions and the rows product read it as it is, and
     every path gives the weighted sum of the views' uniform duals. A zero weight lights
     nothing."""
-    s = FieldStore.create(tmp_path / "w.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
-    s.write_position(0, views[:2])
-    s.write_position(1, views[2:4])
-    s32 = FieldStore.create(tmp_path / "w32.r6d", projector_shape=PROJECTOR, channels=3, row_block=4,
-                            value_dtype="float32")
-    s32.write_position(0, views[:2])
-    s32.write_position(1, views[2:4])
+    s = _field(tmp_path / "w.r6d", views)
+    s32 = _field(tmp_path / "w32.r6d", views, value_dtype="float32")
     weights = {(0, 0): 0.5, (0, 1): 2.0, (1, 0): 0.0, (1, 1): -1.25}
     src = relight.as_source(s)
     y = relight.normalise_lights(src, weights)
@@ -377,9 +375,7 @@ def test_primal_over_packed_rows_matches_the_csr_product(tmp_path, views):
     """A MemorySource with packed rows gives every float16 level's primal from them
     (float32 products), equal to the CSR's to float32 rounding; the same for any
     executor; float32 levels keep the CSR; the packed rows count in nbytes."""
-    s = FieldStore.create(tmp_path / "r.r6d", projector_shape=PROJECTOR, channels=3, row_block=4)
-    s.write_position(0, views[:2])
-    s.write_position(1, views[2:4])
+    s = _field(tmp_path / "r.r6d", views)
     pattern = np.random.default_rng(23).uniform(0, 1, PROJECTOR + (3,))
     plain = MemorySource.from_store(s)
     ref = relight.primal(plain, pattern)
@@ -394,9 +390,7 @@ def test_primal_over_packed_rows_matches_the_csr_product(tmp_path, views):
         assert np.abs(images[0][k] - ref[k]).max() <= 1e-6 * np.abs(ref[k]).max()
         for other in images[1:]:
             np.testing.assert_array_equal(other[k], images[0][k])  # each row's sum is its own
-    s32 = FieldStore.create(tmp_path / "r32.r6d", projector_shape=PROJECTOR, channels=3, row_block=4,
-                            value_dtype="float32")
-    s32.write_position(0, views[:2])
+    s32 = _field(tmp_path / "r32.r6d", views, positions=1, value_dtype="float32")
     m32 = MemorySource.from_store(s32, packed_rows=True)
     assert m32.packed_rows(m32.keys()[0], 0) is None
     got = relight.primal(m32, pattern)
