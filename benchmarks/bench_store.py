@@ -17,15 +17,18 @@ Prints, for the field store (pcodec, float16 values unless noted):
   in memory (1 and 2 threads) and straight from the store, and the primal;
 - the memory-bandwidth bound of the in-memory dual, for each of its two products:
   bytes the product must touch divided by the measured copy bandwidth (numpy copy of
-  512 MB, read + written bytes per second), with 1 and 2 threads. ``rows`` (scatter
-  over camera rows of the CSR as loaded): indices 4 B + values 6 B per entry, row
-  pointer and light (8 + 24 B) per camera pixel, the float64 RGB output read and
-  written once per position (48 B per projector pixel). ``columns`` (gather over the
-  packed transposes, reflectance6d.relight_packed): the packed streams as built (8 B
-  per entry, one 8 B header per column and segment, ≤ 1 pad record per segment; the
-  product walks the headers and reads the column offsets only where a task starts, so
-  they are not counted), the float32 4-lane light (16 B per camera pixel) and the
-  output's read and write per projector pixel and position (48 B);
+  512 MB, read + written bytes per second, with 1 and 2 threads; the bound for 2
+  threads uses the better of the two, since a second thread never lowers what the
+  machine can move). ``rows`` (scatter over camera rows of the CSR as loaded):
+  indices 4 B + values 6 B per entry, row pointer and light (8 + 24 B) per camera
+  pixel, the float64 RGB output read and written once per position (48 B per
+  projector pixel). ``columns`` (gather over the packed transposes,
+  reflectance6d.relight_packed): 8 B per entry and one 8 B header per column and
+  segment (the streams as built also hold the pad records that round each segment up
+  to 4 and a short zero tail; those are not counted, so padding cannot flatter the
+  ratio; the product walks the headers and reads the column offsets only where a task
+  starts, so they are not counted either), the float32 4-lane light (16 B per camera
+  pixel) and the output's read and write per projector pixel and position (48 B);
 - next to each, the time of a read-only pass over the bytes its entries occupy (the
   floor of any product that reads every entry once, at this machine's read
   bandwidth, which is lower than its copy bandwidth counted in both directions);
@@ -92,6 +95,27 @@ def best_threaded(work, args: list[tuple], repeats: int) -> float:
             t.join()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+@numba.njit(nogil=True, cache=True)
+def _headers(offsets, stream):  # pragma: no cover - compiled
+    """Segment headers in a packed stream (one or more per column)."""
+    n = 0
+    for j in range(offsets.shape[0] - 1):
+        w = offsets[j]
+        while True:
+            h = stream[w]
+            n += 1
+            w += 1 + np.int64((h >> np.uint64(32)) & np.uint64(0x7FFFFFFF))
+            if (h >> np.uint64(63)) == 0:
+                break
+    return n
+
+
+def essential_stream_bytes(form, nnz: int) -> int:
+    """8 B per entry and per segment header of a packed form: its stream without the
+    pad records and the tail."""
+    return 8 * (nnz + int(_headers(form.offsets, form.stream)))
 
 
 @numba.njit(nogil=True, cache=True)
@@ -223,11 +247,17 @@ def main(argv=None) -> int:
         # bytes each product must move at least once per relight (see the docstring)
         touched_rows = sum(nnz) * (4 + 6) + n_pos * n_cam * (8 + 24) + n_pos * n_proj * 3 * 8 * 2
         streams = [f.stream for f in forms]
-        touched_cols = sum(st.nbytes for st in streams) + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
-        bw1, bw2 = copy_bandwidth(1), copy_bandwidth(2)
+        form_nnz = [int(lv.block_ptr[-1]) for k in mem.keys() for lv in mem.view(k).levels]
+        essential = sum(essential_stream_bytes(f, n) for f, n in zip(forms, form_nnz))
+        touched_cols = essential + n_pos * n_proj * 3 * 8 * 2 + n_pos * n_cam * 16
+        bw1, bw2_measured = copy_bandwidth(1), copy_bandwidth(2)
+        bw2 = max(bw1, bw2_measured)
         csr_entries = [a for lvs in mem._views.values() for (_g, *arrs, _s) in lvs for a in arrs[1:3]]
         print(f"\n## dual relight of {n_pos} positions (float64 accumulation)")
-        print(f"copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), {bw2 / 1e9:.1f} GB/s (2 threads), read + written bytes")
+        print(f"copy bandwidth {bw1 / 1e9:.1f} GB/s (1 thread), {bw2_measured / 1e9:.1f} GB/s (2 threads), read + "
+              f"written bytes; the 2-thread bound uses {bw2 / 1e9:.1f} GB/s")
+        print(f"packed streams: {sum(st.nbytes for st in streams) / 1e9:.2f} GB as built, {essential / 1e9:.2f} GB "
+              f"of entries and headers (what the bound counts)")
         relight.dual(mem, {keys[0]: lights[keys[0]]})  # compile / warm
         ref = None
         for product, touched, entries, what in [("columns", touched_cols, streams, "packed streams"),

@@ -4,13 +4,19 @@ The transposed matrix of one view and level (projector blocks × camera pixels) 
 as a single stream of little-endian uint64 words, column after column:
 
 - a *segment header* ``base | n << 32 | more << 63``: ``base`` the first camera pixel of
-  the segment, ``n`` (even) the number of records that follow, ``more`` set when the
-  column goes on in another segment;
+  the segment, ``n`` (a multiple of :data:`QUAD`) the number of records that follow,
+  ``more`` set when the column goes on in another segment;
 - ``n`` *records* ``v0 | v1 << 16 | v2 << 32 | offset << 48``: the entry's (up to) three
   channels as float16 bits and its camera pixel ``base + offset``. A column's camera
   pixels are ascending; a segment ends where the offset would exceed 65535, so any
-  column fits (a wide one takes several segments). A segment with an odd number of
-  entries is padded with one zero record.
+  column fits (a wide one takes several segments). A segment is padded with zero
+  records to a multiple of 4 (1.5 records per segment on average), so the product's
+  loop takes four records a step with no tail to branch into: the tail's unpredictable
+  branch cost more than the padding's bytes (−11 % time for +5 % bytes on the
+  benchmark's field).
+
+The stream array has :data:`TAIL` zero words past its last column: the product reads
+records that far ahead to prefetch their light (see :func:`_column_dot`).
 
 Every column has at least one header (an empty one: ``n = 0``), so ``offsets[j]`` (the
 word where column ``j`` starts) is all a task needs to start anywhere; from there the
@@ -22,7 +28,12 @@ Against the transposed CSR of :mod:`reflectance6d.relight_gather` (4-byte index 
 values per entry, two streams) this reads 8 bytes per entry from one stream, and the
 inner loop (LLVM IR, :func:`_column_dot`) handles two entries per vector operation: one
 16-byte load of two records, the offset lanes masked off, one float16 → float32
-conversion of 8 lanes, two 16-byte loads of the light and one fused multiply-add.
+conversion of 8 lanes, two 16-byte loads of the light and one fused multiply-add. It
+also prefetches the light of two records :data:`_LIGHT_AHEAD` words ahead (with the
+current segment's base: a guess once that record is in another column, right as long
+as it is in this one). The light's misses, not the stream's bytes, bounded the loop:
+a projector row's columns read ~14 k camera pixels, new ones each row, and the hint
+took 13–15 % off the time.
 
 The same form serves the primal ``c = T p`` when built from the rows of the CSR
 (:func:`pack_rows`: rows in the columns' place, the pattern as the light).
@@ -49,11 +60,14 @@ from .errors import ShapeError
 from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, light_out
 from .transport import check_finite_values
 
-__all__ = ["PackedColumns", "pack_columns", "pack_rows", "packable", "warm_up", "CHUNK", "MAX_OFFSET"]
+__all__ = ["PackedColumns", "pack_columns", "pack_rows", "packable", "warm_up", "CHUNK", "MAX_OFFSET", "QUAD", "TAIL"]
 
 CHUNK = 64  # records summed in float32 before the float64 accumulator takes them
 MAX_OFFSET = 0xFFFF  # largest camera-pixel offset from a segment's base
+QUAD = 4  # records per loop step; segments are padded to a multiple of it
 _PREFETCH_WORDS = 256  # software prefetch distance along the stream (2 KiB)
+_LIGHT_AHEAD = 32  # words ahead whose records' light is prefetched (8 steps)
+TAIL = _LIGHT_AHEAD + QUAD  # zero words past the last column (the light prefetch reads them)
 _OUT_AHEAD = 64  # write-prefetch distance along the output, in columns
 _CHANNELS = 3
 # Lights whose largest |value| lies in [2⁻⁶⁴, 2⁶⁴] (or is 0) go to float32 unscaled: their
@@ -95,11 +109,15 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         # the three value lanes of each record count; lanes 3 and 7 (offsets) are zeroed
         value_lanes = ir.Constant(ir.VectorType(ir.IntType(1), 8), [1, 1, 1, 0, 1, 1, 1, 0])
 
+        def halves_of(p):
+            """word p of the stream as 16-bit lanes (lane 3: a record's offset)"""
+            return builder.bitcast(builder.gep(words, [p]), i16.as_pointer())
+
         def pair(p, acc, lb):
             """acc + (two records at word p) · (their light)."""
             rec = builder.load(builder.bitcast(builder.gep(words, [p]), v8h.as_pointer()), align=8)
             vals = builder.select(value_lanes, builder.fpext(rec, v8f), zero8)
-            halves = builder.bitcast(builder.gep(words, [p]), i16.as_pointer())
+            halves = halves_of(p)
             lights = []
             for lane in (3, 7):
                 # an (unordered, i.e. plain) atomic load stays a scalar load (movzwl); a
@@ -117,8 +135,6 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         chunk_init = fn.append_basic_block("col.chunk.init")
         quad_head = fn.append_basic_block("col.quad")
         quad_body = fn.append_basic_block("col.quad.body")
-        pair_tail = fn.append_basic_block("col.pair")
-        pair_body = fn.append_basic_block("col.pair.body")
         chunk_done = fn.append_basic_block("col.chunk.done")
         seg_done = fn.append_basic_block("col.seg.done")
         done = fn.append_basic_block("col.done")
@@ -157,30 +173,27 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         p.add_incoming(q, chunk_init)
         acc_a.add_incoming(zero8, chunk_init)
         acc_b.add_incoming(zero8, chunk_init)
-        builder.cbranch(builder.icmp_signed("<=", builder.add(p, c64(4)), c_end), quad_body, pair_tail)
+        # a chunk holds a multiple of QUAD records (segments are padded, CHUNK is one)
+        builder.cbranch(builder.icmp_signed("<", p, c_end), quad_body, chunk_done)
 
         builder.position_at_end(quad_body)
-        # a hint (never faults, also past the stream's end): the stream _PREFETCH_WORDS ahead
+        # hints (never fault, also past the stream's end): the stream _PREFETCH_WORDS ahead,
+        # and the light of two records _LIGHT_AHEAD words ahead, read with this segment's
+        # base (the stream has TAIL words past its end, so those reads stay inside it)
         _prefetch(builder, builder.gep(words, [builder.add(p, c64(_PREFETCH_WORDS))]))
+        for r in (0, 2):
+            ahead = builder.gep(halves_of(builder.add(p, c64(_LIGHT_AHEAD + r))), [c64(3)])
+            off = builder.load_atomic(ahead, "unordered", 2)
+            _prefetch(builder, builder.gep(lb, [builder.shl(builder.zext(off, i64), c64(2))]))
         new_a = pair(p, acc_a, lb)
         new_b = pair(builder.add(p, c64(2)), acc_b, lb)
-        p.add_incoming(builder.add(p, c64(4)), quad_body)
+        p.add_incoming(builder.add(p, c64(QUAD)), quad_body)
         acc_a.add_incoming(new_a, quad_body)
         acc_b.add_incoming(new_b, quad_body)
         builder.branch(quad_head)
 
-        builder.position_at_end(pair_tail)
-        builder.cbranch(builder.icmp_signed("<", p, c_end), pair_body, chunk_done)
-
-        builder.position_at_end(pair_body)
-        last_a = pair(p, acc_a, lb)
-        builder.branch(chunk_done)
-
         builder.position_at_end(chunk_done)
-        fin_a = builder.phi(v8f)
-        fin_a.add_incoming(acc_a, pair_tail)
-        fin_a.add_incoming(last_a, pair_body)
-        s8 = builder.fadd(fin_a, acc_b)
+        s8 = builder.fadd(acc_a, acc_b)
         lo = builder.shuffle_vector(s8, s8, ir.Constant(ir.VectorType(i32, 4), [0, 1, 2, 3]))
         hi = builder.shuffle_vector(s8, s8, ir.Constant(ir.VectorType(i32, 4), [4, 5, 6, 7]))
         new_tot = builder.fadd(tot, builder.fpext(builder.fadd(lo, hi), v4d))
@@ -255,6 +268,12 @@ def _segment_end(t_idx, p, e):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _padded(n):  # pragma: no cover - compiled
+    """Records a segment of n entries takes: n rounded up to a multiple of QUAD."""
+    return (n + QUAD - 1) // QUAD * QUAD
+
+
+@numba.njit(cache=True, nogil=True)
 def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
     """(offsets, first column whose camera pixels are not strictly ascending, or -1)."""
     n_cols = t_ptr.shape[0] - 1
@@ -269,8 +288,7 @@ def _count_words(t_ptr, t_idx):  # pragma: no cover - compiled
         w = 1 if p == e else 0
         while p < e:
             q = _segment_end(t_idx, p, e)
-            n = q - p
-            w += 1 + n + (n & 1)
+            w += 1 + _padded(q - p)
             p = q
         offsets[j + 1] = offsets[j] + w
     return offsets, unsorted
@@ -290,7 +308,7 @@ def _fill(t_ptr, t_idx, t_bits, offsets, stream):  # pragma: no cover - compiled
             base = np.int64(t_idx[p])
             q = _segment_end(t_idx, p, e)
             n = q - p
-            n_rec = n + (n & 1)
+            n_rec = _padded(n)
             head = np.uint64(base) | (np.uint64(n_rec) << np.uint64(32))
             if q < e:
                 head |= np.uint64(1) << np.uint64(63)
@@ -300,8 +318,8 @@ def _fill(t_ptr, t_idx, t_bits, offsets, stream):  # pragma: no cover - compiled
                 for c in range(nc):
                     word |= np.uint64(t_bits[p + r, c]) << np.uint64(16 * c)
                 stream[w + 1 + r] = word
-            if n & 1:
-                stream[w + 1 + n] = np.uint64(0)
+            for r in range(n, n_rec):
+                stream[w + 1 + r] = np.uint64(0)
             w += 1 + n_rec
             p = q
 
@@ -311,7 +329,7 @@ class PackedColumns:
     """One view-level's transpose as a packed stream (see the module docstring).
 
     offsets : (n_cols + 1,) int64, the word where each column starts (and the end)
-    stream : (offsets[-1],) uint64
+    stream : (offsets[-1] + TAIL,) uint64, the last TAIL words zero
     channels : C ≤ 3
     n_camera : camera pixels (the light's length)
     """
@@ -322,6 +340,11 @@ class PackedColumns:
     n_camera: int
 
     LIGHT_DTYPE = np.float32  # what :meth:`light` makes (class attribute, not a field)
+
+    def __post_init__(self) -> None:
+        if self.stream.dtype != np.uint64 or self.stream.shape != (int(self.offsets[-1]) + TAIL,):
+            raise ShapeError(f"stream must be uint64 of {int(self.offsets[-1])} + {TAIL} words "
+                             f"(TAIL zeros), got {self.stream.dtype} {self.stream.shape}")
 
     @property
     def n_cols(self) -> int:
@@ -396,7 +419,8 @@ def pack_columns(t_ptr: np.ndarray, t_idx: np.ndarray, t_val: np.ndarray, n_came
     offsets, unsorted = _count_words(t_ptr, t_idx)
     if unsorted >= 0:
         raise ShapeError(f"column {unsorted}: camera pixels are not strictly ascending")
-    stream = np.empty(int(offsets[-1]), np.uint64)
+    stream = np.empty(int(offsets[-1]) + TAIL, np.uint64)
+    stream[int(offsets[-1]):] = 0
     _fill(t_ptr, t_idx, np.ascontiguousarray(t_val).view(np.uint16), offsets, stream)
     return PackedColumns(offsets, stream, int(t_val.shape[1]), int(n_camera))
 

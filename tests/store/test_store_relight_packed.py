@@ -11,7 +11,7 @@ from reflectance6d import relight
 from reflectance6d.errors import ShapeError
 from reflectance6d.executors import SerialExecutor, shares_memory
 from reflectance6d.relight_gather import TransposedColumns, transpose
-from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, PackedColumns, pack_columns, pack_rows, packable
+from reflectance6d.relight_packed import CHUNK, MAX_OFFSET, QUAD, TAIL, PackedColumns, pack_columns, pack_rows, packable
 from reflectance6d.relight_tasks import MemorySource
 from reflectance6d.store import FieldStore, ViewKey
 
@@ -103,13 +103,15 @@ def test_stream_format_headers_records_and_padding():
     def head(base, n, more=0):
         return base | n << 32 | more << 63
 
+    # segments are padded with zero records to a multiple of QUAD = 4
     expected = [head(0, 0),                                                           # column 0
-                head(0, 2), rec(dense[0, 1], 0), rec(dense[2, 1], 2),                # column 1
-                head(1, 2), rec(dense[1, 2], 0), 0,                                  # column 2, padded
+                head(0, 4), rec(dense[0, 1], 0), rec(dense[2, 1], 2), 0, 0,          # column 1
+                head(1, 4), rec(dense[1, 2], 0), 0, 0, 0,                            # column 2
                 head(0, 4), rec(dense[0, 3], 0), rec(dense[1, 3], 1), rec(dense[2, 3], 2), 0]
-    assert pc.stream.tolist() == expected
-    assert pc.offsets.tolist() == [0, 1, 4, 7, 12]
-    assert pc.nbytes == 12 * 8 + 5 * 8
+    assert QUAD == 4
+    assert pc.stream.tolist() == expected + [0] * TAIL  # TAIL zero words for the look-ahead
+    assert pc.offsets.tolist() == [0, 1, 6, 11, 16]
+    assert pc.nbytes == (16 + TAIL) * 8 + 5 * 8
     # the product walks from column to column through the headers (an empty column and
     # a padded one on the way), from any first column
     y = np.array([[1.0, 10.0, 100.0], [2.0, 20.0, 200.0], [3.0, 30.0, 300.0]])
@@ -135,8 +137,9 @@ def test_wide_columns_take_several_segments_and_stay_exact():
     while heads[-1] >> 63:
         w += 1 + ((heads[-1] >> 32) & 0x7FFFFFFF)
         heads.append(int(pc.stream[w]))
-    # [0, 65535], [65536] (140000 is 74464 past it), [140000, 199999]
-    assert [(h & 0xFFFFFFFF, (h >> 32) & 0x7FFFFFFF) for h in heads] == [(0, 2), (MAX_OFFSET + 1, 2), (140_000, 2)]
+    # [0, 65535], [65536] (140000 is 74464 past it), [140000, 199999]; each of 2 entries
+    # padded to QUAD records
+    assert [(h & 0xFFFFFFFF, (h >> 32) & 0x7FFFFFFF) for h in heads] == [(0, 4), (MAX_OFFSET + 1, 4), (140_000, 4)]
     y = np.random.default_rng(0).uniform(0, 1, (n, 3))
     x, factor = pc.light(y)
     out = np.zeros((2, 3))
