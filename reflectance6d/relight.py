@@ -142,7 +142,7 @@ def dual(
     product : how ``Tᵀ c''`` is computed: "rows" (scatter over camera row blocks; the
         only way from a store), "columns" (gather over projector-block ranges of the
         transposed matrices; in memory, ≤ 4 channels; builds the transposed copies
-        if needed: ~9 B per entry for float16 levels, as much memory again for
+        if needed: ~9.5 B per entry for float16 levels, as much memory again for
         others) or "auto" (columns when the field is in
         memory with its transposed copies built — ``MemorySource.from_store(...,
         transposed=True)`` — and the light covers at least half of the entries,

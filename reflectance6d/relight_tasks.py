@@ -262,8 +262,8 @@ class MemorySource:
 
     def columns(self, key, level: int) -> PackedColumns | TransposedColumns:
         """Level ``level`` of view ``key`` transposed (projector blocks × camera pixels)
-        for the gathering dual, built on first use and cached: packed (8 B per entry,
-        float32 products) for float16 values with ≤ 3 channels, else a transposed CSR
+        for the gathering dual, built on first use and cached: packed (8 B per entry
+        and ~1.5 pad records per column, float32 products) for float16 values with ≤ 3 channels, else a transposed CSR
         (float64). Values are still to be multiplied by the level's :meth:`scale`."""
         key = parse_key(key)
         k = (key, int(level))
@@ -308,9 +308,9 @@ class MemorySource:
 
     def build_packed_rows(self, keys=None, *, progress: bool = False, workers: int | None = None) -> None:
         """Pack the rows of the given views' float16 levels (≤ 3 channels) for the
-        primal (:func:`~reflectance6d.relight_packed.pack_rows`): ~8.5 B per entry more
+        primal (:func:`~reflectance6d.relight_packed.pack_rows`): ~9 B per entry more
         memory; the primal then forms float32 products (≤ 10⁻⁵ of Σ|T||p|,
-        as the packed dual) about twice as fast as the float64 CSR product, which the
+        as the packed dual) 2–4.5× as fast as the float64 CSR product (bench_store), which the
         other levels keep. ``workers`` as in :meth:`from_store`."""
         ks = self.keys() if keys is None else [parse_key(k) for k in keys]
         _threaded("pack rows", lambda key: [self._pack_rows(key, li) for li in range(len(self._views[key]))],
