@@ -8,8 +8,10 @@ projector blocks, C values per entry):
 
 Both read the index array once for all channels, accumulate in float64 whatever the
 stored value type, and release the GIL (so a thread pool runs them in parallel).
-float16 values are read as their raw bits (``uint16``) through a 65536-entry float64
-table (numba has no float16 arrays): values stay 2 bytes in memory, exactly as stored.
+float16 values are read as their raw bits (``uint16``; numba has no float16 arrays)
+and converted by the CPU (:func:`_as_f64`, one LLVM ``fpext``): values stay 2 bytes in
+memory, exactly as stored. (A 65536-entry float64 lookup table did this before; its
+512 KiB competed with the output for the caches, and the rows dual took 16 % longer.)
 """
 
 from __future__ import annotations
@@ -18,26 +20,32 @@ import functools
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from .errors import ShapeError
 
-__all__ = ["rmatvec_into", "matvec", "tile_order", "nonzero_blocks", "F16_TABLE", "kernel_values", "warm_up"]
+__all__ = ["rmatvec_into", "matvec", "tile_order", "nonzero_blocks", "kernel_values", "warm_up"]
 
 
-def _f16_table() -> np.ndarray:
-    t = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float64)
-    t[~np.isfinite(t)] = 0.0  # never stored (writers reject non-finite values)
-    return t
+@intrinsic
+def _as_f64(typingctx, v):  # pragma: no cover - compiled
+    """float64 of a stored value: uint16 read as float16 bits, float32 or float64."""
+    if v not in (types.uint16, types.float32, types.float64):
+        return None
 
+    def codegen(context, builder, signature, args):
+        x = args[0]
+        if signature.args[0] == types.uint16:
+            x = builder.bitcast(x, ir.HalfType())
+        return x if signature.args[0] == types.float64 else builder.fpext(x, ir.DoubleType())
 
-F16_TABLE = _f16_table()
-
-
-# The float16 and float kernels differ only in how a value is read (VAL below).
+    return types.float64(v), codegen
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _rmatvec_f16(indptr, indices, data, table, y, out, order):  # pragma: no cover - compiled
+def _rmatvec(indptr, indices, data, y, out, order):  # pragma: no cover - compiled
     n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:  # unrolled: the common RGB case
@@ -48,26 +56,26 @@ def _rmatvec_f16(indptr, indices, data, table, y, out, order):  # pragma: no cov
             y2 = y[i, 2]
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
-                out[j, 0] += table[data[p, 0]] * y0
-                out[j, 1] += table[data[p, 1]] * y1
-                out[j, 2] += table[data[p, 2]] * y2
+                out[j, 0] += _as_f64(data[p, 0]) * y0
+                out[j, 1] += _as_f64(data[p, 1]) * y1
+                out[j, 2] += _as_f64(data[p, 2]) * y2
     elif nc == 1:
         for ii in range(n):
             i = order[ii]
             y0 = y[i, 0]
             for p in range(indptr[i], indptr[i + 1]):
-                out[indices[p], 0] += table[data[p, 0]] * y0
+                out[indices[p], 0] += _as_f64(data[p, 0]) * y0
     else:
         for ii in range(n):
             i = order[ii]
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
                 for c in range(nc):
-                    out[j, c] += table[data[p, c]] * y[i, c]
+                    out[j, c] += _as_f64(data[p, c]) * y[i, c]
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _matvec_f16(indptr, indices, data, table, x, out, order):  # pragma: no cover - compiled
+def _matvec(indptr, indices, data, x, out, order):  # pragma: no cover - compiled
     n = order.shape[0]
     nc = data.shape[1]
     if nc == 3:
@@ -78,9 +86,9 @@ def _matvec_f16(indptr, indices, data, table, x, out, order):  # pragma: no cove
             a2 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
-                a0 += table[data[p, 0]] * x[j, 0]
-                a1 += table[data[p, 1]] * x[j, 1]
-                a2 += table[data[p, 2]] * x[j, 2]
+                a0 += _as_f64(data[p, 0]) * x[j, 0]
+                a1 += _as_f64(data[p, 1]) * x[j, 1]
+                a2 += _as_f64(data[p, 2]) * x[j, 2]
             out[i, 0] = a0
             out[i, 1] = a1
             out[i, 2] = a2
@@ -89,7 +97,7 @@ def _matvec_f16(indptr, indices, data, table, x, out, order):  # pragma: no cove
             i = order[ii]
             a0 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
-                a0 += table[data[p, 0]] * x[indices[p], 0]
+                a0 += _as_f64(data[p, 0]) * x[indices[p], 0]
             out[i, 0] = a0
     else:
         acc = np.zeros(nc)
@@ -100,81 +108,9 @@ def _matvec_f16(indptr, indices, data, table, x, out, order):  # pragma: no cove
             for p in range(indptr[i], indptr[i + 1]):
                 j = indices[p]
                 for c in range(nc):
-                    acc[c] += table[data[p, c]] * x[j, c]
+                    acc[c] += _as_f64(data[p, c]) * x[j, c]
             for c in range(nc):
                 out[i, c] = acc[c]
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _rmatvec_f(indptr, indices, data, table, y, out, order):  # pragma: no cover - compiled
-    n = order.shape[0]
-    nc = data.shape[1]
-    if nc == 3:  # unrolled: the common RGB case
-        for ii in range(n):
-            i = order[ii]
-            y0 = y[i, 0]
-            y1 = y[i, 1]
-            y2 = y[i, 2]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                out[j, 0] += np.float64(data[p, 0]) * y0
-                out[j, 1] += np.float64(data[p, 1]) * y1
-                out[j, 2] += np.float64(data[p, 2]) * y2
-    elif nc == 1:
-        for ii in range(n):
-            i = order[ii]
-            y0 = y[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                out[indices[p], 0] += np.float64(data[p, 0]) * y0
-    else:
-        for ii in range(n):
-            i = order[ii]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                for c in range(nc):
-                    out[j, c] += np.float64(data[p, c]) * y[i, c]
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _matvec_f(indptr, indices, data, table, x, out, order):  # pragma: no cover - compiled
-    n = order.shape[0]
-    nc = data.shape[1]
-    if nc == 3:
-        for ii in range(n):
-            i = order[ii]
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                a0 += np.float64(data[p, 0]) * x[j, 0]
-                a1 += np.float64(data[p, 1]) * x[j, 1]
-                a2 += np.float64(data[p, 2]) * x[j, 2]
-            out[i, 0] = a0
-            out[i, 1] = a1
-            out[i, 2] = a2
-    elif nc == 1:
-        for ii in range(n):
-            i = order[ii]
-            a0 = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                a0 += np.float64(data[p, 0]) * x[indices[p], 0]
-            out[i, 0] = a0
-    else:
-        acc = np.zeros(nc)
-        for ii in range(n):
-            i = order[ii]
-            for c in range(nc):
-                acc[c] = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                for c in range(nc):
-                    acc[c] += np.float64(data[p, c]) * x[j, c]
-            for c in range(nc):
-                out[i, c] = acc[c]
-
-
-_NO_TABLE = np.zeros(0)
 
 
 def _order(order, n: int) -> np.ndarray:
@@ -247,10 +183,7 @@ def rmatvec_into(indptr, indices, data, y, out, *, order=None) -> None:
     _check(indptr, indices, data, y, indptr.shape[0] - 1, "y")
     if out.dtype != np.float64 or out.ndim != 2 or out.shape[1] != data.shape[1] or not out.flags.c_contiguous:
         raise ShapeError(f"out must be C-contiguous float64 (n_cols, {data.shape[1]}), got {out.dtype} {out.shape}")
-    if data.dtype == np.uint16:
-        _rmatvec_f16(indptr, indices, data, F16_TABLE, y, out, order)
-    else:
-        _rmatvec_f(indptr, indices, data, _NO_TABLE, y, out, order)
+    _rmatvec(indptr, indices, data, y, out, order)
 
 
 def matvec(indptr, indices, data, x, *, order=None) -> np.ndarray:
@@ -261,10 +194,7 @@ def matvec(indptr, indices, data, x, *, order=None) -> np.ndarray:
     if x.dtype != np.float64 or x.ndim != 2 or x.shape[1] != data.shape[1] or not x.flags.c_contiguous:
         raise ShapeError(f"x must be C-contiguous float64 (n_cols, {data.shape[1]}), got {x.dtype} {x.shape}")
     out = np.empty((n, data.shape[1]))
-    if data.dtype == np.uint16:
-        _matvec_f16(indptr, indices, data, F16_TABLE, x, out, order)
-    else:
-        _matvec_f(indptr, indices, data, _NO_TABLE, x, out, order)
+    _matvec(indptr, indices, data, x, out, order)
     return out
 
 

@@ -131,3 +131,27 @@ def test_column_tasks_cover_every_block_once_and_balance_entries(views):
         assert np.all(np.diff(total)[c == 0] == 0)
     assert sum(per_task) == sum(v.nnz for v in views)
     assert max(per_task) < 2.5 * sum(per_task) / len(per_task)
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3])
+def test_scatter_and_primal_kernels_read_every_float16_value_exactly(channels):
+    """The row kernels convert float16 bits in the CPU (no lookup table): every finite
+    float16 — subnormals, ±0, the largest 65504 — reaches the float64 sums unchanged.
+    One entry per output row/column, so the products are exact."""
+    from reflectance6d.relight_kernels import matvec, rmatvec_into
+
+    bits = np.arange(0, 65536, dtype=np.uint32).astype(np.uint16)
+    vals = bits.view(np.float16)
+    vals = vals[np.isfinite(vals)]  # writers never store inf or NaN
+    n = vals.size // channels * channels
+    vals = vals[:n].reshape(-1, channels)
+    m = vals.shape[0]
+    assert np.float16(65504) in vals and np.float16(2.0**-24) in vals  # the largest and the smallest subnormal
+    indptr = np.arange(m + 1, dtype=np.int64)
+    indices = np.arange(m, dtype=np.uint32)[::-1].copy()  # row i → column m - 1 - i
+    y = np.full((m, channels), 0.5)
+    out = np.zeros((m, channels))
+    rmatvec_into(indptr, indices, vals, y, out)
+    exact = vals.astype(np.float64) * 0.5
+    np.testing.assert_array_equal(out[::-1], exact)
+    np.testing.assert_array_equal(matvec(indptr, indices, vals, np.full((m, channels), 0.5)), exact)
