@@ -33,6 +33,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
+from .relight_kernels import _declare, _prefetch
 from .relight_kernels import _order as visit_order
 from .relight_kernels import kernel_values
 from .transport import check_finite_values
@@ -41,21 +42,6 @@ __all__ = ["gather_rows_into", "transpose", "pad4", "aligned4", "TransposedColum
 
 _LANES = 4
 _PREFETCH = 128  # entries
-
-
-def _declare(module, name: str, fnty):
-    try:
-        return module.get_global(name)
-    except KeyError:
-        return ir.Function(module, fnty, name)
-
-
-def _prefetch(builder, ptr, *, write: bool = False) -> None:
-    """Emit a data-prefetch hint for ``ptr`` (any pointer; never faults, also past an
-    array's end) into all cache levels, for a read or a write."""
-    i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-    fn = _declare(builder.module, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
-    builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, int(write)), ir.Constant(i32, 3), ir.Constant(i32, 1)])
 
 
 @intrinsic

@@ -12,6 +12,9 @@ float16 values are read as their raw bits (``uint16``; numba has no float16 arra
 and converted by the CPU (:func:`_as_f64`, one LLVM ``fpext``): values stay 2 bytes in
 memory, exactly as stored. (A 65536-entry float64 lookup table did this before; its
 512 KiB competed with the output for the caches, and the rows dual took 16 % longer.)
+Each entry also prefetches the output (scatter) or input (primal) element of the entry
+:data:`_AHEAD` places on: the next rows' projector pixels miss the caches, and the
+scattered read-modify-write waited on them.
 """
 
 from __future__ import annotations
@@ -27,6 +30,52 @@ from numba.extending import intrinsic
 from .errors import ShapeError
 
 __all__ = ["rmatvec_into", "matvec", "tile_order", "nonzero_blocks", "kernel_values", "warm_up"]
+
+# Entries ahead whose output (scatter) or input (primal) element is prefetched: the
+# projector pixels of the next camera rows, which the caches do not hold yet. A full
+# view's rows dual took 51 → 35 ms (serial, interleaved A/B; 16–128 tried, 64 best).
+_AHEAD = 64
+
+
+def _declare(module, name: str, fnty):
+    try:
+        return module.get_global(name)
+    except KeyError:
+        return ir.Function(module, fnty, name)
+
+
+def _prefetch(builder, ptr, *, write: bool = False) -> None:
+    """Emit a data-prefetch hint for ``ptr`` (any pointer; never faults, also past an
+    array's end) into all cache levels, for a read or a write."""
+    i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+    fn = _declare(builder.module, "llvm.prefetch.p0", ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+    builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, int(write)), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+
+
+@intrinsic
+def _prefetch_write(typingctx, arr, i):  # pragma: no cover - compiled
+    """A write hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        _prefetch(builder, builder.gep(data, [args[1]]), write=True)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _prefetch_read(typingctx, arr, i):  # pragma: no cover - compiled
+    """A read hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        _prefetch(builder, builder.gep(data, [args[1]]))
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @intrinsic
@@ -48,6 +97,7 @@ def _as_f64(typingctx, v):  # pragma: no cover - compiled
 def _rmatvec(indptr, indices, data, y, out, order):  # pragma: no cover - compiled
     n = order.shape[0]
     nc = data.shape[1]
+    last = indices.shape[0] - 1
     if nc == 3:  # unrolled: the common RGB case
         for ii in range(n):
             i = order[ii]
@@ -55,6 +105,7 @@ def _rmatvec(indptr, indices, data, y, out, order):  # pragma: no cover - compil
             y1 = y[i, 1]
             y2 = y[i, 2]
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_write(out, np.int64(indices[min(p + _AHEAD, last)]) * 3)
                 j = indices[p]
                 out[j, 0] += _as_f64(data[p, 0]) * y0
                 out[j, 1] += _as_f64(data[p, 1]) * y1
@@ -64,11 +115,13 @@ def _rmatvec(indptr, indices, data, y, out, order):  # pragma: no cover - compil
             i = order[ii]
             y0 = y[i, 0]
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_write(out, np.int64(indices[min(p + _AHEAD, last)]))
                 out[indices[p], 0] += _as_f64(data[p, 0]) * y0
     else:
         for ii in range(n):
             i = order[ii]
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_write(out, np.int64(indices[min(p + _AHEAD, last)]) * nc)
                 j = indices[p]
                 for c in range(nc):
                     out[j, c] += _as_f64(data[p, c]) * y[i, c]
@@ -78,6 +131,7 @@ def _rmatvec(indptr, indices, data, y, out, order):  # pragma: no cover - compil
 def _matvec(indptr, indices, data, x, out, order):  # pragma: no cover - compiled
     n = order.shape[0]
     nc = data.shape[1]
+    last = indices.shape[0] - 1
     if nc == 3:
         for ii in range(n):
             i = order[ii]
@@ -85,6 +139,7 @@ def _matvec(indptr, indices, data, x, out, order):  # pragma: no cover - compile
             a1 = 0.0
             a2 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_read(x, np.int64(indices[min(p + _AHEAD, last)]) * 3)
                 j = indices[p]
                 a0 += _as_f64(data[p, 0]) * x[j, 0]
                 a1 += _as_f64(data[p, 1]) * x[j, 1]
@@ -97,6 +152,7 @@ def _matvec(indptr, indices, data, x, out, order):  # pragma: no cover - compile
             i = order[ii]
             a0 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_read(x, np.int64(indices[min(p + _AHEAD, last)]))
                 a0 += _as_f64(data[p, 0]) * x[indices[p], 0]
             out[i, 0] = a0
     else:
@@ -106,6 +162,7 @@ def _matvec(indptr, indices, data, x, out, order):  # pragma: no cover - compile
             for c in range(nc):
                 acc[c] = 0.0
             for p in range(indptr[i], indptr[i + 1]):
+                _prefetch_read(x, np.int64(indices[min(p + _AHEAD, last)]) * nc)
                 j = indices[p]
                 for c in range(nc):
                     acc[c] += _as_f64(data[p, c]) * x[j, c]

@@ -57,7 +57,8 @@ from numba import types
 from numba.extending import intrinsic
 
 from .errors import ShapeError
-from .relight_gather import _LANES, _add_lanes, _declare, _fill4, _prefetch, light_out
+from .relight_gather import _LANES, _add_lanes, _fill4, light_out
+from .relight_kernels import _declare, _prefetch, _prefetch_write
 from .transport import check_finite_values
 
 __all__ = ["PackedColumns", "pack_columns", "pack_rows", "packable", "warm_up", "CHUNK", "MAX_OFFSET", "QUAD", "TAIL"]
@@ -211,19 +212,6 @@ def _column_dot(typingctx, stream, light, w):  # pragma: no cover - compiled
         for k in range(4):
             out = builder.insert_value(out, builder.extract_element(tot, ir.Constant(i32, k)), k)
         return builder.insert_value(out, q_end, 4)
-
-    return sig, codegen
-
-
-@intrinsic
-def _prefetch_write(typingctx, arr, i):  # pragma: no cover - compiled
-    """A write hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
-    sig = types.void(arr, i)
-
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        _prefetch(builder, builder.gep(data, [args[1]]), write=True)
-        return context.get_dummy_value()
 
     return sig, codegen
 
