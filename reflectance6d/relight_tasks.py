@@ -263,8 +263,9 @@ class MemorySource:
     def columns(self, key, level: int) -> PackedColumns | TransposedColumns:
         """Level ``level`` of view ``key`` transposed (projector blocks × camera pixels)
         for the gathering dual, built on first use and cached: packed (8 B per entry
-        and ~1.5 pad records per column, float32 products) for float16 values with ≤ 3 channels, else a transposed CSR
-        (float64). Values are still to be multiplied by the level's :meth:`scale`."""
+        and ~1.5 pad records per column, float32 products) for float16 values with
+        ≤ 3 channels, else a transposed CSR (float64). Values are still to be
+        multiplied by the level's :meth:`scale`."""
         key = parse_key(key)
         k = (key, int(level))
         c = self._columns.get(k)

@@ -247,6 +247,8 @@ def test_packing_and_products_reject_bad_input():
         pack_columns(t[0], idx, t[2], 10)
     pc = pack_columns(*t, 10)
     x, _ = pc.light(np.ones((10, 3)))
+    with pytest.raises(ShapeError, match="TAIL zeros"):  # the light prefetch reads that far past the end
+        PackedColumns(pc.offsets, pc.stream[:-1], pc.channels, pc.n_camera)
     with pytest.raises(ShapeError, match="light"):
         pc.dual_into(x[:5], np.zeros((8, 3)), 0, 8)
     with pytest.raises(ShapeError, match="light"):
