@@ -311,8 +311,8 @@ class MemorySource:
         """Pack the rows of the given views' float16 levels (≤ 3 channels) for the
         primal (:func:`~reflectance6d.relight_packed.pack_rows`): ~9 B per entry more
         memory; the primal then forms float32 products (≤ 10⁻⁵ of Σ|T||p|,
-        as the packed dual) 2–4.5× as fast as the float64 CSR product (bench_store), which the
-        other levels keep. ``workers`` as in :meth:`from_store`."""
+        as the packed dual) about twice as fast as the float64 CSR product (bench_store:
+        0.13 vs 0.28–0.42 s for 16 positions), which the other levels keep. ``workers`` as in :meth:`from_store`."""
         ks = self.keys() if keys is None else [parse_key(k) for k in keys]
         _threaded("pack rows", lambda key: [self._pack_rows(key, li) for li in range(len(self._views[key]))],
                   ks, workers, progress)
