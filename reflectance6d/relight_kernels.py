@@ -52,30 +52,24 @@ def _prefetch(builder, ptr, *, write: bool = False) -> None:
     builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, int(write)), ir.Constant(i32, 3), ir.Constant(i32, 1)])
 
 
-@intrinsic
-def _prefetch_write(typingctx, arr, i):  # pragma: no cover - compiled
-    """A write hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
-    sig = types.void(arr, i)
+def _element_hint(write: bool):
+    """An intrinsic ``(arr, i)``: a read or write hint for element ``i`` of C-contiguous
+    ``arr`` (flat index; never faults)."""
 
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        _prefetch(builder, builder.gep(data, [args[1]]), write=True)
-        return context.get_dummy_value()
+    def hint(typingctx, arr, i):  # pragma: no cover - compiled
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, args[0]).data
+            _prefetch(builder, builder.gep(data, [args[1]]), write=write)
+            return context.get_dummy_value()
 
-    return sig, codegen
+        return types.void(arr, i), codegen
+
+    hint.__name__ = hint.__qualname__ = "_prefetch_write" if write else "_prefetch_read"
+    return intrinsic(hint)
 
 
-@intrinsic
-def _prefetch_read(typingctx, arr, i):  # pragma: no cover - compiled
-    """A read hint for element ``i`` of C-contiguous ``arr`` (flat index; never faults)."""
-    sig = types.void(arr, i)
-
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        _prefetch(builder, builder.gep(data, [args[1]]))
-        return context.get_dummy_value()
-
-    return sig, codegen
+_prefetch_write = _element_hint(True)
+_prefetch_read = _element_hint(False)
 
 
 @intrinsic
